@@ -168,9 +168,10 @@ class Support(_Model):
     column are zero (torsion is carried by the shafts, not by the bearings).
     """
 
-    stiffness: tuple[Positive, Positive, Positive, Positive, Positive] | tuple[
-        tuple[float, float, float, float, float, float], ...
-    ]
+    stiffness: (
+        tuple[Positive, Positive, Positive, Positive, Positive]
+        | tuple[tuple[float, float, float, float, float, float], ...]
+    )
 
     @field_validator("stiffness")
     @classmethod
@@ -189,13 +190,17 @@ class Support(_Model):
             raise ValueError("the x, y, z, θx, θy diagonal terms must be positive")
         lam = np.linalg.eigvalsh(k[:5, :5])
         if lam[0] < -1e-9 * scale:
-            raise ValueError(f"the 6×6 stiffness matrix is not positive semi-definite (λ_min={lam[0]:.3g})")
+            raise ValueError(
+                f"the 6×6 stiffness matrix is not positive semi-definite (λ_min={lam[0]:.3g})"
+            )
         return v
 
     def matrix(self) -> FloatArray:
         """K_l^b, shape (6, 6), in N/m, N/rad and N·m/rad, over (x, y, z, θx, θy, θz)."""
         if len(self.stiffness) == 5:
-            return np.diag([*map(float, self.stiffness), 0.0])  # type: ignore[arg-type]
+            diag = np.zeros(6)
+            diag[:5] = np.asarray(self.stiffness, dtype=np.float64)
+            return np.diag(diag)
         return np.array(self.stiffness, dtype=np.float64)
 
 

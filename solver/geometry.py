@@ -53,7 +53,7 @@ def directional_vector(
 def rotation_radius_z(
     point: npt.ArrayLike, normal: npt.ArrayLike, origin: npt.ArrayLike, spin_axis: npt.ArrayLike
 ) -> FloatArray:
-    """λ_z = n · (Z × (r − O)), shape (...,), m: lever arm of a force along n about the spin axis."""
+    """λ_z = n · (Z × (r − O)), shape (...,), m: lever arm of a force along n about Z."""
     r = np.asarray(point, dtype=np.float64) - np.asarray(origin, dtype=np.float64)
     w = np.cross(np.asarray(spin_axis, dtype=np.float64), r)
     return np.asarray(np.sum(np.asarray(normal, dtype=np.float64) * w, axis=-1), dtype=np.float64)

@@ -18,6 +18,7 @@ Conventions (see ``docs/ltca-format.md``):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -35,10 +36,14 @@ FORMAT_NAME = "hypodyn-ltca"
 FORMAT_VERSION = 1
 
 
-def _frozen(a: npt.ArrayLike, dtype: type, shape_tail: tuple[int, ...], name: str) -> npt.NDArray:
-    arr = np.array(a, dtype=dtype, copy=True)
+def _frozen(
+    a: npt.ArrayLike, dtype: type, shape_tail: tuple[int, ...], name: str
+) -> npt.NDArray[Any]:
+    arr: npt.NDArray[Any] = np.array(a, dtype=dtype, copy=True)
     if arr.ndim != 1 + len(shape_tail) or arr.shape[1:] != shape_tail:
-        raise ValueError(f"{name} must have shape (n, {', '.join(map(str, shape_tail))}), got {arr.shape}")
+        raise ValueError(
+            f"{name} must have shape (n, {', '.join(map(str, shape_tail))}), got {arr.shape}"
+        )
     arr.flags.writeable = False
     return arr
 
@@ -95,8 +100,13 @@ class ContactCells:
     def select(self, mask: npt.NDArray[np.bool_]) -> ContactCells:
         """The cells where ``mask`` is true."""
         return ContactCells(
-            self.roll_index[mask], self.pair[mask], self.flank[mask], self.position[mask],
-            self.normal[mask], self.force[mask], None if self.area is None else self.area[mask],
+            self.roll_index[mask],
+            self.pair[mask],
+            self.flank[mask],
+            self.position[mask],
+            self.normal[mask],
+            self.force[mask],
+            None if self.area is None else self.area[mask],
         )
 
 
