@@ -10,8 +10,9 @@ Conventions (see ``docs/ltca-format.md``):
   Δφ = 2π/N_p, endpoint excluded: φ_k = φ_0 + k Δφ / n_roll.
 * Tooth pairs are labelled by integers j counting pinion pitches: pair j + 1 enters mesh one
   pitch after pair j, so pair j at roll φ + Δφ is in the state pair j − 1 is in at φ.
-* Angular transmission errors are gear-referred (gear lag Δθ_g, rad); positive means the gear
-  lags its kinematic position. ``te_loaded`` is the loaded TE of the whole mesh; ``te_unloaded``
+* Angular transmission errors are gear-referred gear lag, rad: Δθ_g = (N_p/N_g) θ_p − θ_g,
+  positive when the gear lags its kinematic position (the sense in which the translational TE
+  e = λ_gz Δθ_g is an approach along the line of action, and the model's angular DTE). ``te_loaded`` is the loaded TE of the whole mesh; ``te_unloaded``
   is each pair's own unloaded TE: the gear lag at which that pair first touches.
 """
 
