@@ -34,10 +34,7 @@ _FIELDS: tuple[str, ...] = (
 
 def evaluate_table(table: MeshTable, phi: FloatArray) -> MeshState:
     """Evaluate ``table`` at roll angles ``phi`` (shape (n_phi,), rad); see module docstring."""
-    if table.kind == "single":
-        values, contact = _periodic(table, phi)
-    else:
-        values, contact = _stitched(table, phi)
+    values, contact = _evaluate(table, phi, 0)
     loa = values["line_of_action"]
     norm = np.linalg.norm(loa, axis=-1, keepdims=True)
     values["line_of_action"] = np.divide(loa, norm, out=np.zeros_like(loa), where=norm > 0)
@@ -46,15 +43,33 @@ def evaluate_table(table: MeshTable, phi: FloatArray) -> MeshState:
     return MeshState(roll_angles=phi, in_contact=contact, **values)
 
 
+def _evaluate(
+    table: MeshTable, phi: FloatArray, nu: int, fields: tuple[str, ...] = _FIELDS
+) -> tuple[dict[str, FloatArray], npt.NDArray[np.bool_]]:
+    if table.kind == "single":
+        return _periodic(table, phi, nu, fields)
+    return _stitched(table, phi, nu, fields)
+
+
+def slopes(table: MeshTable, phi: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Roll-angle derivatives of stiffness and unloaded TE, each shape (n_phi, n_if).
+
+    dk/dφ in N/m/rad and de_0/dφ in m/rad, from the same splines as :func:`evaluate_table`
+    (zero outside a pair's contact window).
+    """
+    values, _ = _evaluate(table, phi, 1, ("stiffness", "te_unloaded"))
+    return values["stiffness"], values["te_unloaded"]
+
+
 def _periodic(
-    table: MeshTable, phi: FloatArray
+    table: MeshTable, phi: FloatArray, nu: int, fields: tuple[str, ...]
 ) -> tuple[dict[str, FloatArray], npt.NDArray[np.bool_]]:
     grid = np.append(table.roll_angles, table.roll_angles[0] + table.mesh_pitch)
     out = {}
-    for name in _FIELDS:
+    for name in fields:
         y = np.asarray(getattr(table, name))
         y = np.concatenate([y, y[:1]], axis=0)
-        out[name] = CubicSpline(grid, y, axis=0, bc_type="periodic")(_wrap(table, phi))
+        out[name] = CubicSpline(grid, y, axis=0, bc_type="periodic")(_wrap(table, phi), nu)
     return out, np.ones((phi.shape[0], 1), dtype=bool)
 
 
@@ -85,7 +100,7 @@ def reference_curve(
 
 
 def _stitched(
-    table: MeshTable, phi: FloatArray
+    table: MeshTable, phi: FloatArray, nu: int, fields: tuple[str, ...]
 ) -> tuple[dict[str, FloatArray], npt.NDArray[np.bool_]]:
     psi, values, contact = reference_curve(table)
     n_phi, n_if = phi.shape[0], table.n_interfaces
@@ -93,20 +108,22 @@ def _stitched(
     idx = np.flatnonzero(contact)
     out: dict[str, FloatArray] = {}
     if idx.size == 0:
-        for name in _FIELDS:
+        for name in fields:
             out[name] = np.zeros((n_phi, n_if, *np.asarray(getattr(table, name)).shape[2:]))
         return out, np.zeros((n_phi, n_if), dtype=bool)
     step = table.mesh_pitch / table.roll_angles.shape[0]
     lo, hi = psi[idx[0]], psi[idx[-1]]
     inside = (arg >= lo - 0.5 * step) & (arg < hi + 0.5 * step)
     clipped = np.clip(arg, lo, hi).ravel()
-    for name in _FIELDS:
+    for name in fields:
         y = values[name][idx]
         tail = np.asarray(getattr(table, name)).shape[2:]
         if idx.size == 1:
-            v = np.repeat(y, clipped.shape[0], axis=0)
+            v = np.repeat(y if nu == 0 else 0.0 * y, clipped.shape[0], axis=0)
         else:
-            v = PchipInterpolator(psi[idx], y, axis=0)(clipped)
+            v = PchipInterpolator(psi[idx], y, axis=0)(clipped, nu)
+            if nu:
+                v[(clipped <= lo) | (clipped >= hi)] = 0.0
         v = v.reshape(n_phi, n_if, *tail)
         mask = inside.reshape(n_phi, n_if, *([1] * len(tail)))
         out[name] = np.where(mask, v, 0.0)

@@ -1,0 +1,273 @@
+"""Steady-state response of one operating point: shooting, Poincaré verification, recording.
+
+1. Start from ``y0`` (default: the static equilibrium, so the driveline modes are not rung up).
+2. Integrate a few warm-up cycles.
+3. Shooting: chord-Newton iterations on the Poincaré map P(y) − y = 0 with a finite-difference
+   monodromy matrix Φ = ∂P/∂y (28 perturbed one-cycle integrations). For a response without
+   contact loss the map is affine and one step lands on the periodic orbit; the lightly damped
+   driveline modes (decay times of hundreds of mesh cycles) need not be waited out. Φ also gives
+   the Floquet multipliers (the orbit's stability).
+4. Verification by plain integration: the state one period later must agree within
+   ``tolerance`` (energy norm, relative to the static state) for ``converged_cycles`` cycles in a
+   row, for the smallest period n ≤ ``max_period`` that does. An unstable orbit found by shooting
+   fails here and the integration carries on to an attracting one. If nothing converges within
+   ``max_cycles`` the status is ``"non_periodic"`` (the Poincaré distances stopped shrinking:
+   quasi-periodic or chaotic) or ``"max_cycles"`` (still converging): reported, never averaged.
+5. Record ``record_cycles`` (a multiple of the period) of the steady state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from solver.nltv.kernel import N_STATE, integrate_cycles, poincare_map_batch
+from solver.nltv.system import NltvOptions, NltvSystem, StatusName
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Relative finite-difference step of the monodromy matrix, in units of each state's scale.
+FD_STEP = 1e-6
+#: Cycles integrated per compiled call while verifying or waiting for convergence.
+CHUNK_CYCLES = 16
+
+
+@dataclass(frozen=True, eq=False)
+class SteadyState:
+    """The steady-state cycles of one operating point, as integrated.
+
+    Attributes
+    ----------
+    mesh_frequency_hz : float
+    pinion_speed : float, rad/s
+    steps_per_cycle : int
+    dt : float, s
+    status : {"periodic", "non_periodic", "max_cycles"}
+    period : int
+        Period in mesh cycles (0 when not periodic).
+    cycles : int
+        Mesh cycles integrated, counting each shooting trajectory.
+    newton_iterations : int
+    residual : float
+        Last Poincaré distance, relative to the static state (energy norm).
+    floquet_modulus : float
+        Largest |μ| of the monodromy matrix without the two rigid-body multipliers (< 1:
+        stable orbit); NaN when no shooting was done.
+    time : shape (n_rec,), s — from the start of the recording
+    roll_rows : shape (n_rec,), int — row of the mesh tables at each sample
+    state : shape (n_rec, 28) — [q; q̇] at each step start
+    force : shape (n_rec, n_if), N — interface forces F_j
+    final_state : shape (28,) — state after the recording, at a cycle start
+    message : str
+    """
+
+    mesh_frequency_hz: float
+    pinion_speed: float
+    steps_per_cycle: int
+    dt: float
+    status: StatusName
+    period: int
+    cycles: int
+    newton_iterations: int
+    residual: float
+    floquet_modulus: float
+    time: FloatArray
+    roll_rows: npt.NDArray[np.int64]
+    state: FloatArray
+    force: FloatArray
+    final_state: FloatArray
+    message: str
+
+    @property
+    def recorded_cycles(self) -> int:
+        return int(self.state.shape[0] // self.steps_per_cycle)
+
+
+class _Integrator:
+    """The compiled kernel bound to one system and one frequency."""
+
+    def __init__(self, system: NltvSystem, f: float, options: NltvOptions) -> None:
+        self.n_steps = system.steps_per_cycle(f, options)
+        self.omega = system.pinion_speed(f)
+        self.dt = 1.0 / (f * self.n_steps)
+        tb = system.tables(self.n_steps)
+        d = system.damping + self.omega * system.gyroscopic_unit
+        self.args = (
+            self.n_steps,
+            self.dt,
+            self.omega,
+            system.minv,
+            system.stiffness,
+            d,
+            system.load,
+            tb.stiffness,
+            tb.damping,
+            tb.te,
+            tb.te_slope,
+            tb.h,
+            system.backlash,
+            options.gate_damping,
+        )
+        self.n_if = tb.n_interfaces
+
+    def cycles(self, y: FloatArray, n: int) -> FloatArray:
+        empty_s, empty_f = np.empty((0, N_STATE)), np.empty((0, self.n_if))
+        p: FloatArray = integrate_cycles(y, n, *self.args, n, empty_s, empty_f)
+        return p
+
+    def maps(self, ys: FloatArray) -> FloatArray:
+        out: FloatArray = poincare_map_batch(ys, 1, *self.args)
+        return out
+
+    def record(self, y: FloatArray, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+        n_rec = n * self.n_steps
+        state, force = np.empty((n_rec, N_STATE)), np.empty((n_rec, self.n_if))
+        p = integrate_cycles(y, n, *self.args, 0, state, force)
+        return state, force, p[-1]
+
+
+def _scales(system: NltvSystem, ref: float) -> FloatArray:
+    diag = np.concatenate([np.diag(system.energy_matrix), 1.0 / system.minv])
+    return np.asarray(ref / np.sqrt(np.maximum(diag, 1e-300)), dtype=np.float64)
+
+
+def _floquet(phi: FloatArray) -> float:
+    mu = np.linalg.eigvals(phi)
+    rigid = np.argsort(np.abs(mu - 1.0))[:2]
+    rest = np.delete(mu, rigid)
+    return float(np.max(np.abs(rest))) if rest.size else 0.0
+
+
+def _shoot(
+    integ: _Integrator, system: NltvSystem, y: FloatArray, ref: float, options: NltvOptions
+) -> tuple[FloatArray, int, int, float, float]:
+    """Chord-Newton on P(y) = y. Returns (y, cycles, iterations, residual, floquet)."""
+    eps = FD_STEP * _scales(system, ref)
+    cycles, floquet, jac_inv_ok = 0, float("nan"), False
+    a = np.zeros((N_STATE, N_STATE))
+    residual = float("inf")
+    it = 0
+    for it in range(1, options.newton_iterations + 1):
+        if not jac_inv_ok:
+            rows = np.vstack([y, y + np.diag(eps)])
+            out = integ.maps(rows)
+            cycles += rows.shape[0]
+            py = out[0]
+            phi = ((out[1:] - py) / eps[:, None]).T
+            a = phi - np.eye(N_STATE)
+            floquet = _floquet(phi)
+            jac_inv_ok = True
+        else:
+            py = integ.maps(y[None, :])[0]
+            cycles += 1
+        r = py - y
+        new_residual = float(system.energy_norm(r) / ref)
+        if new_residual < options.tolerance:
+            return py, cycles, it, new_residual, floquet
+        if new_residual > 0.5 * residual:
+            jac_inv_ok = False  # slow: refresh the monodromy next time
+        residual = new_residual
+        step, *_ = np.linalg.lstsq(a, -r, rcond=1e-12)
+        y = y + step
+    return y, cycles, it, residual, floquet
+
+
+def _period(
+    samples: list[FloatArray], system: NltvSystem, ref: float, options: NltvOptions
+) -> tuple[int, float]:
+    """Smallest n with ``converged_cycles`` consecutive small Poincaré distances, and the
+    latest distance at period 1."""
+    arr = np.array(samples)
+    last = float("inf")
+    for n in range(1, options.max_period + 1):
+        if arr.shape[0] < n + options.converged_cycles:
+            break
+        d = system.energy_norm(arr[n:] - arr[:-n]) / ref
+        if n == 1:
+            last = float(d[-1])
+        if np.all(d[-options.converged_cycles :] < options.tolerance):
+            return n, float(d[-1])
+    return 0, last
+
+
+def solve_point(
+    system: NltvSystem,
+    mesh_frequency_hz: float,
+    options: NltvOptions | None = None,
+    y0: FloatArray | None = None,
+) -> SteadyState:
+    """Steady-state response at one mesh frequency (see module docstring).
+
+    Parameters
+    ----------
+    system : NltvSystem
+    mesh_frequency_hz : float, Hz
+    options : NltvOptions, optional
+    y0 : shape (28,), optional
+        Starting state at roll φ_0 (a previous point's final state, for continuation).
+    """
+    opts = options or NltvOptions()
+    integ = _Integrator(system, mesh_frequency_hz, opts)
+    ref = float(system.energy_norm(system.static_state)) or 1.0
+    y = np.array(system.static_state if y0 is None else y0, dtype=np.float64)
+    samples = list(integ.cycles(y, opts.warmup_cycles)) if opts.warmup_cycles else [y]
+    y, cycles, iterations, floquet = samples[-1], opts.warmup_cycles, 0, float("nan")
+    if opts.shooting and opts.newton_iterations:
+        y, used, iterations, _, floquet = _shoot(integ, system, y, ref, opts)
+        cycles += used
+        samples = [y]
+    period, residual = 0, float("inf")
+    history: list[float] = []
+    while cycles < opts.max_cycles:
+        chunk = integ.cycles(y, CHUNK_CYCLES)
+        cycles += CHUNK_CYCLES
+        samples.extend(chunk[1:])
+        samples = samples[-(opts.max_period + opts.converged_cycles + 1) :]
+        y = samples[-1]
+        period, residual = _period(samples, system, ref, opts)
+        history.append(residual)
+        if period:
+            break
+    status: StatusName
+    if period:
+        status, message = "periodic", f"period-{period} response"
+    elif len(history) >= 8 and min(history[len(history) // 2 :]) > 0.5 * min(
+        history[: len(history) // 2]
+    ):
+        status, message = (
+            "non_periodic",
+            (
+                f"no period ≤ {opts.max_period} within {cycles} cycles and the Poincaré distance "
+                f"stopped shrinking ({residual:.2e}): quasi-periodic or chaotic"
+            ),
+        )
+    else:
+        status, message = (
+            "max_cycles",
+            (f"still converging after {cycles} cycles (Poincaré distance {residual:.2e})"),
+        )
+    n_rec = (
+        opts.record_cycles if period <= 1 else period * int(np.ceil(opts.record_cycles / period))
+    )
+    state, force, final = integ.record(y, n_rec)
+    n = state.shape[0]
+    return SteadyState(
+        mesh_frequency_hz=float(mesh_frequency_hz),
+        pinion_speed=integ.omega,
+        steps_per_cycle=integ.n_steps,
+        dt=integ.dt,
+        status=status,
+        period=period,
+        cycles=cycles + n_rec,
+        newton_iterations=iterations,
+        residual=residual,
+        floquet_modulus=floquet,
+        time=np.arange(n) * integ.dt,
+        roll_rows=(2 * (np.arange(n) % integ.n_steps)).astype(np.int64),
+        state=state,
+        force=force,
+        final_state=final,
+        message=message,
+    )
