@@ -264,7 +264,7 @@ def solve_point(
         newton_iterations=iterations,
         residual=residual,
         floquet_modulus=floquet,
-        time=np.arange(n) * integ.dt,
+        time=np.asarray(np.arange(n) * integ.dt, dtype=np.float64),
         roll_rows=(2 * (np.arange(n) % integ.n_steps)).astype(np.int64),
         state=state,
         force=force,
