@@ -2,12 +2,13 @@
 
 Implements physics.md §2.1–2.3 (seed paper eqs. 1–5): for each roll angle and each interface
 (the whole mesh, or one tooth pair) the force F = Σ f_i n_i, line of action L = F/|F|, moment
-M = Σ r_i × f_i n_i, a mesh point R on the central axis of that wrench, the directional vectors
-h_p, h_g, the translational TEs e = λ_gz Δθ_g, and the mesh stiffness.
+M = Σ r_i × f_i n_i, a mesh point R (a single force drops one couple of the wrench: which one
+is the closure), the directional vectors h_p, h_g, the translational TEs e = λ_gz Δθ_g, and the
+mesh stiffness.
 
 Modelling choices that change numbers are explicit options of :class:`SynthesisOptions`
-(physics.md §8): per-pair or common unloaded TE, secant or incremental stiffness, the mesh-point
-closure (which does not change the dynamics), and the grazing-contact threshold.
+(physics.md §8): per-pair or common unloaded TE, secant or incremental stiffness, the closure,
+and the grazing-contact threshold.
 
 References
 ----------
@@ -34,7 +35,7 @@ FloatArray = npt.NDArray[np.float64]
 MESH_KINDS: tuple[str, ...] = ("single", "multi")
 UNLOADED_TE_CHOICES: tuple[str, ...] = ("per_pair", "common")
 STIFFNESS_CHOICES: tuple[str, ...] = ("secant", "incremental")
-CLOSURES: tuple[str, ...] = ("centroid", "origin")
+CLOSURES: tuple[str, ...] = ("torque", "centroid", "origin")
 FLANK_CHOICES: tuple[str, ...] = ("drive", "coast")
 
 
@@ -52,10 +53,16 @@ class SynthesisOptions:
         piecewise-linear backlash model. ``incremental``: ΔF / Δe_L between the load case and
         the next one in torque (needs two load cases on the same roll grid), for small-amplitude
         linearised analysis about a loaded state.
-    closure : {"centroid", "origin"}
-        Mesh point on the central axis nearest the force-weighted cell centroid (default,
-        independent of the frame origin) or nearest the global origin (R_0 = F × M / |F|²).
-        Both give the same directional vectors, so the dynamics do not depend on it.
+    closure : {"torque", "centroid", "origin"}
+        Which couple a single force drops (see :func:`central_axis_point`). ``torque``
+        (default) keeps the moments about both spin axes exactly, so T_p = F λ_pz holds at every
+        roll angle and conjugate data keep λ_gz/λ_pz = N_g/N_p, the mean-torque balance and a
+        true rigid drivetrain mode; it drops a couple normal to both axes (a bearing-moment
+        error). ``centroid`` drops the smallest couple (along L, the wrench's central axis);
+        it changes λ_pz, λ_gz by that couple's spin components (0.6 % in λ_gz/λ_pz for the
+        reference design). ``origin`` is the central axis point nearest the global origin; it
+        has the same directional vectors as ``centroid``. The closure changes the dynamics only
+        through which couple is dropped, never through where R sits on its line of action.
     grazing : float
         Interfaces carrying less than ``grazing`` × the total mesh force at a roll angle are
         treated as out of contact (k = 0), since (e_L − e_0) → 0 makes k ill-conditioned.
@@ -65,7 +72,7 @@ class SynthesisOptions:
 
     unloaded_te: Literal["per_pair", "common"] = "per_pair"
     stiffness: Literal["secant", "incremental"] = "secant"
-    closure: Literal["centroid", "origin"] = "centroid"
+    closure: Literal["torque", "centroid", "origin"] = "torque"
     grazing: float = 1e-3
     flank: Literal["drive", "coast"] = "drive"
 
@@ -138,17 +145,42 @@ def cell_wrench(
     )
 
 
-def central_axis_point(w: Wrench, closure: str = "centroid") -> tuple[FloatArray, FloatArray]:
-    """Mesh point on the central axis of each wrench, and the dropped-couple fraction.
+def dropped_couple_direction(
+    force: FloatArray, spin_pinion: FloatArray, spin_gear: FloatArray
+) -> FloatArray:
+    """Direction w of the couple the torque-preserving closure drops, shape (n, 3).
 
-    ``centroid``: c = Σ f r / Σ f, M_c = M − c × F, R = c + F × M_c / |F|² (the central-axis
-    point nearest c). ``origin``: R = F × M / |F|². Both satisfy R × F = M − (M·L) L.
+    w ⊥ Z_p and w ⊥ Z_g, so the moments about both spin axes are kept: w = Z_p × Z_g for
+    crossed or intersecting axes; for parallel axes, the part of F normal to the axis.
+    """
+    w = np.cross(spin_pinion, spin_gear)
+    if np.linalg.norm(w) > 1e-6:
+        return np.asarray(np.broadcast_to(w, force.shape), dtype=np.float64)
+    z = spin_gear / np.linalg.norm(spin_gear)
+    return np.asarray(force - np.outer(force @ z, z), dtype=np.float64)
+
+
+def central_axis_point(
+    w: Wrench, closure: str = "centroid", spin_axes: tuple[FloatArray, FloatArray] | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """Mesh point R of each wrench and the fraction of the moment a single force drops.
+
+    A single force F at R carries the moment R × F, which is ⊥ F, so a couple μ with
+    μ·F = M·F must be dropped: R × F = M − μ. The closures choose μ and the point on the
+    resulting line of action:
+
+    ``centroid``: μ = (M·L) L (the smallest couple: R on the wrench's central axis), R the
+    point of that axis nearest the force-weighted centroid c = Σ f r / Σ f.
+    ``origin``: the same axis, R = F × M / |F|² (nearest the global origin).
+    ``torque``: μ = α w with w ⊥ both spin axes (``spin_axes`` = (Z_p, Z_g)), so the moments
+    about the pinion and gear axes, hence λ_pz |F| = T_p and λ_gz/λ_pz = N_g/N_p for conjugate
+    cells, are kept exactly; R nearest c.
 
     Returns
     -------
     point : ndarray, shape (n, 3), m (zero where |F| = 0)
     rho : ndarray, shape (n,)
-        |M·L| / |M|, the fraction of the moment dropped by a single force (0 where M = 0).
+        |μ| / |M|, M about the global origin (0 where M = 0).
 
     Examples
     --------
@@ -162,16 +194,32 @@ def central_axis_point(w: Wrench, closure: str = "centroid") -> tuple[FloatArray
     f2 = np.einsum("ij,ij->i", w.force, w.force)
     ok = f2 > 0
     safe_f2 = np.where(ok, f2, 1.0)
-    if closure == "centroid":
-        c = w.first_moment / np.where(w.force_sum > 0, w.force_sum, 1.0)[:, None]
-        m_c = w.moment - np.cross(c, w.force)
-        point = c + np.cross(w.force, m_c) / safe_f2[:, None]
+    m_dot_f = np.einsum("ij,ij->i", w.moment, w.force)
+    if closure == "torque":
+        if spin_axes is None:
+            raise SolverInputError("closure 'torque' needs the spin axes (Z_p, Z_g)")
+        d = dropped_couple_direction(w.force, *spin_axes)
+        d_dot_f = np.einsum("ij,ij->i", d, w.force)
+        alpha = np.divide(
+            m_dot_f,
+            d_dot_f,
+            out=np.zeros_like(m_dot_f),
+            where=np.abs(d_dot_f) > 1e-12 * np.sqrt(safe_f2),
+        )
+        couple = alpha[:, None] * d
     else:
-        point = np.cross(w.force, w.moment) / safe_f2[:, None]
+        couple = (m_dot_f / safe_f2)[:, None] * w.force
+    kept = w.moment - couple
+    if closure == "origin":
+        point = np.cross(w.force, kept) / safe_f2[:, None]
+    else:
+        c = w.first_moment / np.where(w.force_sum > 0, w.force_sum, 1.0)[:, None]
+        point = c + np.cross(w.force, kept - np.cross(c, w.force)) / safe_f2[:, None]
     point[~ok] = 0.0
     m_norm = np.linalg.norm(w.moment, axis=1)
-    along = np.abs(np.einsum("ij,ij->i", w.moment, w.force)) / np.sqrt(safe_f2)
-    rho = np.divide(along, m_norm, out=np.zeros_like(m_norm), where=(m_norm > 0) & ok)
+    rho = np.divide(
+        np.linalg.norm(couple, axis=1), m_norm, out=np.zeros_like(m_norm), where=(m_norm > 0) & ok
+    )
     return point, rho
 
 
@@ -226,7 +274,8 @@ def _interfaces(
     w = cell_wrench(
         cells.position, cells.normal, cells.force, cells.roll_index * n_if + slot, n_roll * n_if
     )
-    point, rho = central_axis_point(w, opts.closure)
+    axes = (design.frames.pinion.axes[:, 2], design.frames.gear.axes[:, 2])
+    point, rho = central_axis_point(w, opts.closure, axes)
     fnorm = np.linalg.norm(w.force, axis=1, keepdims=True)
     loa = np.divide(w.force, fnorm, out=np.zeros_like(w.force), where=fnorm > 0)
     fp, fg = design.frames.pinion, design.frames.gear
@@ -238,7 +287,7 @@ def _interfaces(
 
     h_p, h_g = grid(h_p), grid(h_g)
     te0_pairs = _pair_unloaded_te(lc, pairs)
-    common = np.nanmin(np.where(np.isnan(lc.te_unloaded), np.inf, lc.te_unloaded), axis=1)
+    common = first_touch(lc.te_unloaded, opts.flank)
     if kind == "multi" and opts.unloaded_te == "per_pair":
         dtheta0 = te0_pairs
     else:
@@ -256,6 +305,18 @@ def _interfaces(
         lam_gz * np.nan_to_num(dtheta0),
         pairs,
     )
+
+
+def first_touch(te_unloaded: FloatArray, flank: str) -> FloatArray:
+    """The mesh's unloaded TE per roll angle: the pair that touches first, shape (n_roll,).
+
+    Drive-flank angles are positive (the gear lags), so the first touch is the smallest;
+    coast-flank angles are negative (the gear leads), so it is the largest. NaN (no cells) is
+    ignored.
+    """
+    if flank == "coast":
+        return np.asarray(np.max(np.where(np.isnan(te_unloaded), -np.inf, te_unloaded), axis=1))
+    return np.asarray(np.min(np.where(np.isnan(te_unloaded), np.inf, te_unloaded), axis=1))
 
 
 def _pair_unloaded_te(lc: LtcaLoadCase, pairs: npt.NDArray[np.int64]) -> FloatArray:

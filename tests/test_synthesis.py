@@ -31,7 +31,9 @@ def _all_cells_wrench(lc: LtcaLoadCase) -> Wrench:
 
 def test_force_and_moment_are_reconstructed(random_ltca: LtcaData, design: Design) -> None:
     lc = random_ltca.load_cases[0]
-    table = synthesize(random_ltca, design, model="single")
+    table = synthesize(
+        random_ltca, design, model="single", options=SynthesisOptions(closure="centroid")
+    )
     c = lc.cells
     for k in range(lc.n_roll):
         sel = c.roll_index == k
@@ -104,6 +106,23 @@ def test_scaling_the_forces_keeps_geometry(random_ltca: LtcaData, design: Design
     np.testing.assert_allclose(b.moment, 7.5 * a.moment, rtol=1e-13)
     for name in ("line_of_action", "mesh_point", "h_pinion", "h_gear"):
         np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=1e-12, atol=1e-15)
+
+
+def test_torque_closure_keeps_both_spin_torques(random_ltca: LtcaData, design: Design) -> None:
+    """The default closure drops only a couple normal to both spin axes."""
+    lc = random_ltca.load_cases[0]
+    t = synthesize(random_ltca, design, model="multi")
+    c = lc.cells
+    fp, fg = design.frames.pinion, design.frames.gear
+    for k in range(lc.n_roll):
+        for j, pair in enumerate(t.pairs):
+            sel = (c.roll_index == k) & (c.pair == pair)
+            fv = c.force[sel, None] * c.normal[sel]
+            for frame, h in ((fp, t.h_pinion), (fg, t.h_gear)):
+                torque = np.cross(c.position[sel] - frame.origin_array, fv).sum(axis=0)
+                z = frame.axes[:, 2]
+                assert h[k, j, 5] * t.force[k, j] == pytest.approx(torque @ z, rel=1e-12)
+    assert np.all(t.dropped_couple > 0)
 
 
 def test_mesh_point_closures_differ_but_give_the_same_dynamics(
@@ -229,7 +248,8 @@ def test_slots_are_periodic_and_relabel_physical_pairs(
 
 
 def test_unknown_option_names_the_field_and_legal_values() -> None:
-    with pytest.raises(SolverInputError, match=r"closure must be one of \['centroid', 'origin'\]"):
+    legal = r"\['torque', 'centroid', 'origin'\]"
+    with pytest.raises(SolverInputError, match=rf"closure must be one of {legal}, not 'middle'"):
         SynthesisOptions(closure="middle")  # type: ignore[arg-type]
 
 
@@ -251,3 +271,135 @@ def test_te_that_contradicts_the_forces_is_rejected(random_ltca: LtcaData, desig
     bad = dataclasses.replace(lc, te_unloaded=te0)
     with pytest.raises(SolverInputError, match="roll 3, pair 0: loaded TE does not exceed"):
         synthesize(LtcaData(11, 41, (bad,)), design)
+
+
+# --- built-in LTCA data (conjugate, several pairs): §7.4-§7.6 on synthesized parameters -------
+
+
+@pytest.fixture(scope="module")
+def builtin_ltca(design: Design) -> LtcaData:
+    from solver.ltca.builtin import generate_ltca
+
+    return generate_ltca(design, [50.0, 300.0, 330.0])
+
+
+def test_kinematic_ratio_of_synthesized_interfaces(builtin_ltca: LtcaData, design: Design) -> None:
+    """§7.4: conjugate cells give λ_gz/λ_pz = N_g/N_p for every interface and roll angle
+    (exactly with the torque-preserving closure; the central-axis closure is off by the spin
+    components of the couple it drops, here < 1 %)."""
+    for kind in ("single", "multi"):
+        t = synthesize(builtin_ltca, design, model=kind, pinion_torque=300.0)  # type: ignore[arg-type]
+        ratio = t.h_gear[..., 5][t.in_contact] / t.h_pinion[..., 5][t.in_contact]
+        np.testing.assert_allclose(ratio, design.ratio, rtol=1e-9)
+        m = t.mean()
+        np.testing.assert_allclose(m.h_gear[:, 5] / m.h_pinion[:, 5], design.ratio, rtol=1e-9)
+    central = synthesize(
+        builtin_ltca,
+        design,
+        model="single",
+        pinion_torque=300.0,
+        options=SynthesisOptions(closure="centroid"),
+    )
+    ratio = central.h_gear[:, 0, 5] / central.h_pinion[:, 0, 5]
+    assert 1e-4 < np.max(np.abs(ratio / design.ratio - 1)) < 1e-2
+
+
+def test_te_conversion_is_consistent_between_pinion_and_gear(
+    builtin_ltca: LtcaData, design: Design
+) -> None:
+    """§7.5: λ_gz Δθ_g = λ_pz Δθ_p with Δθ_p = (N_g/N_p) Δθ_g."""
+    lc = builtin_ltca.load_case(300.0)
+    t = synthesize(builtin_ltca, design, model="single", pinion_torque=300.0)
+    dtheta_p = design.ratio * lc.te_loaded
+    np.testing.assert_allclose(t.h_pinion[:, 0, 5] * dtheta_p, t.te_loaded[:, 0], rtol=1e-9)
+
+
+def test_stiffness_periodic_shifted_pairs_and_contact_ratio(
+    builtin_ltca: LtcaData, design: Design
+) -> None:
+    """§7.6: k(φ) periodic in Δφ; per-pair curves are Δφ-shifted copies of one engagement
+    (the stitched reference curve is continuous); the contact ratio grows with torque."""
+    multi = synthesize(builtin_ltca, design, model="multi", pinion_torque=300.0)
+    single = synthesize(builtin_ltca, design, model="single", pinion_torque=300.0)
+    phi = np.linspace(0.0, single.mesh_pitch, 50, endpoint=False)
+    np.testing.assert_allclose(
+        single.evaluate(phi + single.mesh_pitch).stiffness,
+        single.evaluate(phi).stiffness,
+        rtol=1e-10,
+    )
+    from solver.interpolation import reference_curve
+
+    _psi, values, contact = reference_curve(multi)
+    k = values["stiffness"][:, 0][contact]
+    jumps = np.abs(np.diff(k))
+    assert np.max(jumps) < 0.25 * np.max(k), "the stitched engagement must be continuous"
+    light = synthesize(builtin_ltca, design, model="multi", pinion_torque=50.0)
+    assert multi.contact_ratio > light.contact_ratio
+    assert (
+        single.mean().total_stiffness
+        > synthesize(builtin_ltca, design, model="single", pinion_torque=50.0)
+        .mean()
+        .total_stiffness
+    )
+
+
+def _no_ease_off(design: Design) -> Design:
+    data = design.model_dump()
+    data["ease_off"] = {"profile_crowning": 0.0, "lead_crowning": 0.0}
+    return Design.model_validate(data)
+
+
+def test_secant_equals_incremental_for_linear_cells_at_a_fixed_contact_set(design: Design) -> None:
+    """§7.6: linear cells and a fixed contact set of equal initial separation (no ease-off):
+    secant = incremental stiffness."""
+    from solver.ltca.builtin import generate_ltca
+
+    flat = _no_ease_off(design)
+    data = generate_ltca(flat, [300.0, 330.0])
+    t = synthesize(data, flat, model="multi", pinion_torque=300.0)
+    lc300, lc330 = data.load_case(300.0), data.load_case(330.0)
+    same = np.array(
+        [
+            np.array_equal(
+                lc300.cells.pair[lc300.cells.roll_index == k],
+                lc330.cells.pair[lc330.cells.roll_index == k],
+            )
+            and (lc300.cells.roll_index == k).sum() == (lc330.cells.roll_index == k).sum()
+            for k in range(lc300.n_roll)
+        ]
+    )
+    assert same.any()
+    assert t.stiffness_incremental is not None
+    np.testing.assert_allclose(t.stiffness_incremental[same], t.stiffness_secant[same], rtol=1e-6)
+
+
+def test_hertzian_cells_give_incremental_one_and_a_half_times_secant(design: Design) -> None:
+    from solver.ltca.builtin import generate_ltca
+
+    flat = _no_ease_off(design)
+    data = generate_ltca(flat, [300.0, 300.3], contact_law="hertz", hertz_exponent=1.5)
+    t = synthesize(data, flat, model="single", pinion_torque=300.0)
+    a, b = data.load_cases
+    same = np.array(
+        [
+            (a.cells.roll_index == k).sum() == (b.cells.roll_index == k).sum()
+            for k in range(a.n_roll)
+        ]
+    )
+    assert same.any() and t.stiffness_incremental is not None
+    # fixed contact set, equal initial separation, f ∝ δ^1.5 → k_inc = 1.5 k_sec (to the
+    # finite-difference step: 0.1 % in torque)
+    np.testing.assert_allclose(
+        t.stiffness_incremental[same, 0] / t.stiffness_secant[same, 0], 1.5, rtol=2e-3
+    )
+
+
+def test_coast_flank_single_point_uses_the_first_touching_pair(design: Design) -> None:
+    from solver.ltca.builtin import generate_ltca
+
+    coast = generate_ltca(design, [300.0], flank="coast")
+    drive = generate_ltca(design, [300.0])
+    opts = SynthesisOptions(flank="coast")
+    kc = synthesize(coast, design, model="single", options=opts).mean().total_stiffness
+    kd = synthesize(drive, design, model="single").mean().total_stiffness
+    assert 0.5 < kc / kd < 2.0, (kc, kd)

@@ -47,9 +47,7 @@ from scipy.optimize import brentq
 
 from solver.design import Design
 from solver.errors import SolverInputError
-from solver.geometry import directional_vector
 from solver.ltca.data import COAST, DRIVE, ContactCells, LtcaData, LtcaLoadCase, LtcaSource
-from solver.synthesis import cell_wrench, central_axis_point
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -926,10 +924,9 @@ def generate_ltca(
 def load_case_summary(design: Design, load_case: LtcaLoadCase) -> LoadCaseSummary:
     """Loaded contact ratio, single-point secant stiffness and TE of one load case.
 
-    The single point is the physics.md §2.1 synthesis (:func:`solver.synthesis.cell_wrench`,
-    :func:`solver.synthesis.central_axis_point`); its secant stiffness is
-    k = |F| / (λ_gz (Δθ_g,L − Δθ_g,0)) with Δθ_g,0 the first touch of any pair (the largest gear
-    lag on coast, where the TEs are negative).
+    The single point is :func:`solver.synthesis.synthesize` (single-point model, default
+    options) on this load case alone; its secant stiffness is k = |F| / (e_L − e_0) with e_0
+    the first touch of any pair.
 
     Parameters
     ----------
@@ -942,18 +939,15 @@ def load_case_summary(design: Design, load_case: LtcaLoadCase) -> LoadCaseSummar
     -------
     LoadCaseSummary
     """
+    from solver.synthesis import SynthesisOptions, synthesize
+
     c = load_case.cells
     n_roll = load_case.n_roll
-    wrench = cell_wrench(c.position, c.normal, c.force, c.roll_index, n_roll)
-    point, _ = central_axis_point(wrench)
-    force = np.linalg.norm(wrench.force, axis=1)
-    fg = design.frames.gear
-    loa = wrench.force / force[:, None]
-    lam_gz = directional_vector(point, loa, fg.origin_array, fg.axes)[:, 5]
-    side = 1.0 if load_case.pinion_torque > 0 else -1.0
-    te0 = side * np.nanmin(side * load_case.te_unloaded, axis=1)
-    approach = lam_gz * (load_case.te_loaded - te0)                 # e_L − e_0, m
-    stiffness = force / approach
+    flank: Literal["drive", "coast"] = "drive" if load_case.pinion_torque > 0 else "coast"
+    single = synthesize(LtcaData(design.teeth.pinion, design.teeth.gear, (load_case,)), design,
+                        model="single", options=SynthesisOptions(flank=flank))
+    stiffness = single.stiffness_secant[:, 0]
+    approach = single.te_loaded[:, 0] - single.te_unloaded[:, 0]      # e_L − e_0, m
     pair_force = np.zeros((n_roll, load_case.pairs.size))
     np.add.at(pair_force, (c.roll_index, np.searchsorted(load_case.pairs, c.pair)), c.force)
     weighted = pair_force.sum(axis=1) ** 2 / np.sum(pair_force**2, axis=1)

@@ -12,8 +12,9 @@ Conventions (see ``docs/ltca-format.md``):
   pitch after pair j, so pair j at roll φ + Δφ is in the state pair j − 1 is in at φ.
 * Angular transmission errors are gear-referred gear lag, rad: Δθ_g = (N_p/N_g) θ_p − θ_g,
   positive when the gear lags its kinematic position (the sense in which the translational TE
-  e = λ_gz Δθ_g is an approach along the line of action, and the model's angular DTE). ``te_loaded`` is the loaded TE of the whole mesh; ``te_unloaded``
-  is each pair's own unloaded TE: the gear lag at which that pair first touches.
+  e = λ_gz Δθ_g is an approach along the line of action, and the model's angular DTE).
+  ``te_loaded`` is the loaded TE of the whole mesh; ``te_unloaded`` is each pair's own
+  unloaded TE: the gear lag at which that pair first touches.
 """
 
 from __future__ import annotations

@@ -1,0 +1,139 @@
+"""``hypodyn ltca``: generate LTCA data with the built-in LTCA, and check LTCA files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from service.cli.common import console, fail, load_design, print_json, read_text
+from solver.errors import LtcaFormatError, SolverInputError
+from solver.ltca.builtin import generate_ltca
+from solver.ltca.data import LtcaData
+from solver.ltca.format import dumps_csv, dumps_json, loads
+
+ltca_app = typer.Typer(
+    help="LTCA data: generate with the built-in LTCA, check files.", no_args_is_help=True
+)
+
+
+def summary(data: LtcaData) -> list[dict[str, float | int]]:
+    """Per load case: roll angles, cells, pairs, loaded TE range (gear-referred, rad)."""
+    rows = []
+    for lc in data.load_cases:
+        per_roll = [
+            np.unique(lc.cells.pair[lc.cells.roll_index == k]).size for k in range(lc.n_roll)
+        ]
+        rows.append(
+            {
+                "pinion_torque": lc.pinion_torque,
+                "roll_angles": lc.n_roll,
+                "cells": len(lc.cells),
+                "pairs": int(lc.pairs.size),
+                "mean_pairs_in_contact": float(np.mean(per_roll)),
+                "te_loaded_mean": float(np.mean(lc.te_loaded)),
+                "te_loaded_peak_to_peak": float(np.ptp(lc.te_loaded)),
+            }
+        )
+    return rows
+
+
+def _print_summary(data: LtcaData, title: str) -> None:
+    table = Table(title=title)
+    for col in (
+        "torque (N·m)",
+        "rolls",
+        "cells",
+        "pairs",
+        "pairs in contact",
+        "TE mean (µrad)",
+        "TE p-p (µrad)",
+    ):
+        table.add_column(col, justify="right")
+    for r in summary(data):
+        table.add_row(
+            f"{r['pinion_torque']:g}",
+            str(r["roll_angles"]),
+            str(r["cells"]),
+            str(r["pairs"]),
+            f"{r['mean_pairs_in_contact']:.2f}",
+            f"{r['te_loaded_mean'] * 1e6:.2f}",
+            f"{r['te_loaded_peak_to_peak'] * 1e6:.3f}",
+        )
+    console.print(table)
+
+
+@ltca_app.command("synth")
+def synth(
+    design_file: Annotated[Path, typer.Argument(help="design JSON file")],
+    torque: Annotated[
+        list[float] | None,
+        typer.Option("--torque", help="pinion torque, N·m (repeat for several load cases)"),
+    ] = None,
+    n_roll: Annotated[int, typer.Option("--n-roll", help="roll angles per mesh cycle")] = 24,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="write the data here (.csv or .json)")
+    ] = None,
+    json: Annotated[bool, typer.Option("--json", help="print a JSON summary")] = False,
+) -> None:
+    """Generate LTCA data from the design's blank geometry and ease-off."""
+    design = load_design(design_file)
+    torques = torque or [design.operating.pinion_torque]
+    if out is not None and out.suffix.lower() not in (".csv", ".json"):
+        fail(f"--out must end in .csv or .json, not {out.suffix!r}")
+    try:
+        data = generate_ltca(design, torques, n_roll=n_roll)
+    except SolverInputError as exc:
+        fail(str(exc))
+    if out is not None:
+        text = dumps_json(data) if out.suffix.lower() == ".json" else dumps_csv(data)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text, encoding="utf-8")
+    if json:
+        print_json({"out": str(out) if out else None, "load_cases": summary(data)})
+    else:
+        _print_summary(data, f"Built-in LTCA, {design.name}")
+        if out is not None:
+            console.print(f"wrote {out}", highlight=False)
+
+
+@ltca_app.command("check")
+def check(
+    file: Annotated[Path, typer.Argument(help="LTCA file in the neutral format (CSV or JSON)")],
+    design_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--design", help="also check against this design (teeth, frames, orientation)"
+        ),
+    ] = None,
+    json: Annotated[bool, typer.Option("--json", help="print a JSON report")] = False,
+) -> None:
+    """Validate an LTCA file; exit 1 listing every problem with its row and column."""
+    design = load_design(design_file) if design_file is not None else None
+    text = read_text(file, "LTCA file")
+    try:
+        data = loads(text, design)
+    except LtcaFormatError as exc:
+        if json:
+            print_json(
+                {
+                    "valid": False,
+                    "problems": [
+                        {"location": p.location, "message": p.message} for p in exc.problems
+                    ],
+                }
+            )
+        else:
+            console.print(f"[red]{file}: {len(exc.problems)} problems[/]")
+            for p in exc.problems:
+                console.print(f"  {p}", highlight=False)
+        raise typer.Exit(1) from None
+    except SolverInputError as exc:
+        fail(f"{file}: {exc}", code=1)
+    if json:
+        print_json({"valid": True, "load_cases": summary(data)})
+    else:
+        _print_summary(data, f"{file}: valid")

@@ -1,0 +1,137 @@
+"""PNG plots of mesh parameters and responses, in the style of the seed paper's Figures 3-7.
+
+Figures are built with matplotlib's object API on the Agg canvas (no display needed) and
+returned; callers save them (``fig.savefig(path, dpi=...)``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from solver.linear import CampbellResult, FrequencyResponse, ModalResult
+from solver.mesh_params import MeshTable
+
+_MM = 1e3
+_DEG = 180.0 / np.pi
+
+
+def _masked(values: np.ndarray, contact: np.ndarray) -> np.ndarray:
+    out = np.array(values, dtype=float)
+    out[~contact] = np.nan
+    return out
+
+
+def mesh_parameters_figure(single: MeshTable, multi: MeshTable, n_points: int = 241) -> Figure:
+    """Mesh point, line of action and stiffness against pinion roll angle over one mesh cycle.
+
+    Single-point (black) and each multi-point slot (colours), like the seed's Figures 3 and 4.
+    """
+    phi = single.roll_angles[0] + np.linspace(0.0, single.mesh_pitch, n_points, endpoint=False)
+    s, m = single.evaluate(phi), multi.evaluate(phi)
+    x = (phi - phi[0]) * _DEG
+    fig = Figure(figsize=(11, 8), layout="constrained")
+    axes = fig.subplots(3, 3, sharex=True)
+    for c, name in enumerate("xyz"):
+        ax = axes[0, c]
+        ax.plot(x, s.mesh_point[:, 0, c] * _MM, "k-", lw=2, label="single-point")
+        for j, pair in enumerate(multi.pairs):
+            ax.plot(
+                x, _masked(m.mesh_point[:, j, c], m.in_contact[:, j]) * _MM, label=f"pair {pair}"
+            )
+        ax.set_ylabel(f"mesh point {name} (mm)")
+        ax = axes[1, c]
+        ax.plot(x, s.line_of_action[:, 0, c], "k-", lw=2)
+        for j in range(multi.n_interfaces):
+            ax.plot(x, _masked(m.line_of_action[:, j, c], m.in_contact[:, j]))
+        ax.set_ylabel(f"LOA n{name}")
+    axes[0, 0].legend(fontsize=7)
+    ax = axes[2, 0]
+    ax.plot(x, s.stiffness[:, 0] / 1e8, "k-", lw=2, label="single-point")
+    for j, pair in enumerate(multi.pairs):
+        ax.plot(x, _masked(m.stiffness[:, j], m.in_contact[:, j]) / 1e8, label=f"pair {pair}")
+    ax.plot(x, m.stiffness.sum(axis=1) / 1e8, "k:", label="Σ pairs")
+    ax.set_ylabel("mesh stiffness (1e8 N/m)")
+    ax.legend(fontsize=7)
+    ax = axes[2, 1]
+    ax.plot(x, s.force[:, 0] / 1e3, "k-", lw=2)
+    for j in range(multi.n_interfaces):
+        ax.plot(x, _masked(m.force[:, j], m.in_contact[:, j]) / 1e3)
+    ax.set_ylabel("quasi-static force (kN)")
+    ax = axes[2, 2]
+    ax.plot(x, (s.te_loaded[:, 0] - s.te_unloaded[:, 0]) * 1e6, "k-", lw=2)
+    for j in range(multi.n_interfaces):
+        ax.plot(x, _masked(m.te_loaded[:, j] - m.te_unloaded[:, j], m.in_contact[:, j]) * 1e6)
+    ax.set_ylabel("mesh compression e_L − e_0 (µm)")
+    for ax in axes[2]:
+        ax.set_xlabel("pinion roll angle in the mesh cycle (deg)")
+    fig.suptitle(f"Mesh parameters at {single.pinion_torque:g} N·m pinion torque")
+    return fig
+
+
+def frequency_response_figure(
+    responses: Mapping[str, FrequencyResponse], pair_labels: Sequence[str] = ()
+) -> Figure:
+    """DTE, net mesh force and per-pair dynamic force amplitudes against mesh frequency.
+
+    ``responses`` maps a label ("single-point", "multi-point") to a
+    :class:`solver.linear.FrequencyResponse`.
+    """
+    fig = Figure(figsize=(11, 4), layout="constrained")
+    ax_dte, ax_force, ax_pair = fig.subplots(1, 3)
+    for label, fr in responses.items():
+        f = np.asarray(fr.mesh_frequencies_hz)
+        ax_dte.semilogy(f, np.abs(fr.angular_dte) * 1e6, label=label)
+        ax_force.semilogy(f, np.abs(fr.net_force_loa) / 1e3, label=label)
+    multi = [fr for fr in responses.values() if fr.mesh_force.shape[1] > 1]
+    if multi:
+        fr = multi[0]
+        for j in range(fr.mesh_force.shape[1]):
+            name = pair_labels[j] if j < len(pair_labels) else f"pair {j}"
+            ax_pair.semilogy(fr.mesh_frequencies_hz, np.abs(fr.mesh_force[:, j]) / 1e3, label=name)
+    ax_dte.set_ylabel("angular DTE amplitude (µrad, gear)")
+    ax_force.set_ylabel("net dynamic mesh force (kN)")
+    ax_pair.set_ylabel("dynamic force per tooth pair (kN)")
+    for ax in (ax_dte, ax_force, ax_pair):
+        ax.set_xlabel("mesh frequency (Hz)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    return fig
+
+
+def modes_figure(result: ModalResult) -> Figure:
+    """Natural frequencies with each mode's mesh strain-energy fraction (bar height)."""
+    fig = Figure(figsize=(8, 4), layout="constrained")
+    ax = fig.subplots()
+    f = result.natural_frequencies_hz
+    ax.bar(np.arange(f.shape[0]), result.mesh_energy_fraction, color="tab:blue")
+    ax.set_xticks(
+        np.arange(f.shape[0]),
+        [f"{x:.0f}\n{d}" for x, d in zip(f, result.dominant_dof, strict=True)],
+        fontsize=7,
+    )
+    ax.set_xlabel("natural frequency (Hz) and dominant DOF")
+    ax.set_ylabel("mesh strain-energy fraction")
+    ax.set_ylim(0, 1)
+    return fig
+
+
+def campbell_figure(result: CampbellResult, teeth_pinion: int) -> Figure:
+    """Damped natural frequencies against pinion speed, with the mesh-order line."""
+    fig = Figure(figsize=(7, 5), layout="constrained")
+    ax = fig.subplots()
+    rpm = result.pinion_speeds * 60.0 / (2.0 * np.pi)
+    styles = {1: ("tab:red", "forward"), -1: ("tab:blue", "backward"), 0: ("0.4", "")}
+    for r in range(result.natural_frequencies_hz.shape[1]):
+        w = int(np.sign(np.sum(result.whirl[:, r])))
+        colour, _ = styles[w]
+        ax.plot(rpm, result.damped_frequencies_hz[:, r], color=colour, lw=1)
+    ax.plot(rpm, rpm / 60.0 * teeth_pinion, "k--", label="mesh order (N_p × pinion speed)")
+    for colour, name in (v for v in styles.values() if v[1]):
+        ax.plot([], [], color=colour, label=f"{name} whirl")
+    ax.set_xlabel("pinion speed (rpm)")
+    ax.set_ylabel("damped natural frequency (Hz)")
+    ax.legend(fontsize=8)
+    return fig
