@@ -30,6 +30,8 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Relative finite-difference step of the monodromy matrix, in units of each state's scale.
 FD_STEP = 1e-6
+#: Largest shooting step, in units of (‖y − y_static‖_E + ‖y_static‖_E).
+STEP_LIMIT = 3.0
 #: Cycles integrated per compiled call while verifying or waiting for convergence.
 CHUNK_CYCLES = 16
 
@@ -143,14 +145,22 @@ def _floquet(phi: FloatArray) -> float:
 def _shoot(
     integ: _Integrator, system: NltvSystem, y: FloatArray, ref: float, options: NltvOptions
 ) -> tuple[FloatArray, int, int, float, float]:
-    """Chord-Newton on P(y) = y. Returns (y, cycles, iterations, residual, floquet)."""
+    """Safeguarded chord-Newton on P(y) = y.
+
+    The monodromy is refreshed when convergence is slow; a step is bounded in energy norm by
+    ``STEP_LIMIT`` × (‖y − y_static‖_E + ‖y_static‖_E), and a step that makes the residual
+    worse than the best so far is halved (the map is only piecewise smooth once teeth
+    separate). Returns (state one cycle after the best iterate, cycles, iterations, its
+    residual, Floquet modulus).
+    """
     eps = FD_STEP * _scales(system, ref)
-    cycles, floquet, jac_inv_ok = 0, float("nan"), False
-    a = np.zeros((N_STATE, N_STATE))
-    residual = float("inf")
-    it = 0
-    for it in range(1, options.newton_iterations + 1):
-        if not jac_inv_ok:
+    cycles, floquet = 0, float("nan")
+    a: FloatArray | None = None
+    best_y, best_py, best = y, y, float("inf")
+    previous = float("inf")
+    iterations = 0
+    for iterations in range(1, options.newton_iterations + 1):  # noqa: B007 (returned)
+        if a is None:
             rows = np.vstack([y, y + np.diag(eps)])
             out = integ.maps(rows)
             cycles += rows.shape[0]
@@ -158,20 +168,32 @@ def _shoot(
             phi = ((out[1:] - py) / eps[:, None]).T
             a = phi - np.eye(N_STATE)
             floquet = _floquet(phi)
-            jac_inv_ok = True
         else:
             py = integ.maps(y[None, :])[0]
             cycles += 1
         r = py - y
-        new_residual = float(system.energy_norm(r) / ref)
-        if new_residual < options.tolerance:
-            return py, cycles, it, new_residual, floquet
-        if new_residual > 0.5 * residual:
-            jac_inv_ok = False  # slow: refresh the monodromy next time
-        residual = new_residual
+        residual = float(system.energy_norm(r) / ref)
+        if not np.isfinite(residual):
+            break
+        if residual < best:
+            best_y, best_py, best = y, py, residual
+        if residual < options.tolerance:
+            break
+        if residual > best:
+            y = best_y + 0.5 * (y - best_y)  # overshoot: back off toward the best
+            continue
+        if residual > 0.5 * previous:
+            a = None  # slow: refresh the monodromy next time
+        previous = residual
+        if a is None:
+            continue
         step, *_ = np.linalg.lstsq(a, -r, rcond=1e-12)
+        size = float(system.energy_norm(step))
+        limit = STEP_LIMIT * (float(system.energy_norm(y - system.static_state)) + ref)
+        if size > limit:
+            step *= limit / size
         y = y + step
-    return y, cycles, it, residual, floquet
+    return best_py, cycles, iterations, best, floquet
 
 
 def _period(
