@@ -13,6 +13,10 @@ from matplotlib.figure import Figure
 
 from solver.linear import CampbellResult, FrequencyResponse, ModalResult
 from solver.mesh_params import MeshTable
+from solver.nltv.outputs import PointSummary
+from solver.nltv.steady import SteadyState
+from solver.nltv.sweep import SweepResult
+from solver.nltv.system import NltvSystem
 
 _MM = 1e3
 _DEG = 180.0 / np.pi
@@ -134,4 +138,77 @@ def campbell_figure(result: CampbellResult, teeth_pinion: int) -> Figure:
     ax.set_xlabel("pinion speed (rpm)")
     ax.set_ylabel("damped natural frequency (Hz)")
     ax.legend(fontsize=8)
+    return fig
+
+
+def nltv_sweep_figure(
+    freqs: np.ndarray, summaries: Mapping[str, Sequence[PointSummary]], result: SweepResult
+) -> Figure:
+    """NLTV sweep: DTE, dynamic mesh force, per-slot peak force, dynamic factor and separation
+    against mesh frequency (seed Figures 8-11); hysteresis bands shaded."""
+    fig = Figure(figsize=(11, 7), layout="constrained")
+    (ax_dte, ax_force), (ax_pair, ax_kv) = fig.subplots(2, 2, sharex=True)
+    for direction, points in summaries.items():
+        style = {"down": "--"}.get(direction, "-")
+        ax_dte.plot(freqs, [p.dte_rms * 1e6 for p in points], style, label=direction)
+        ax_force.plot(freqs, [p.dynamic_force_rms / 1e3 for p in points], style, label=direction)
+        ax_kv.plot(freqs, [p.dynamic_factor for p in points], style, label=f"K_v {direction}")
+        ax_kv.plot(
+            freqs, [p.separation_fraction for p in points], ":", label=f"separation {direction}"
+        )
+    first = next(iter(summaries.values()))
+    n_if = first[0].interface_force_max.shape[0]
+    for j in range(n_if):
+        ax_pair.plot(freqs, [p.interface_force_max[j] / 1e3 for p in first], label=f"slot {j}")
+    for lo, hi in result.hysteresis_hz:
+        for ax in (ax_dte, ax_force, ax_pair, ax_kv):
+            ax.axvspan(lo, hi, color="orange", alpha=0.2)
+    ax_dte.set_ylabel("DTE RMS (µm)")
+    ax_force.set_ylabel("dynamic mesh force RMS (kN)")
+    ax_pair.set_ylabel("peak force per tooth-pair slot (kN)")
+    ax_kv.set_ylabel("dynamic factor / separation fraction")
+    for ax in (ax_dte, ax_force, ax_pair, ax_kv):
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in (ax_pair, ax_kv):
+        ax.set_xlabel("mesh frequency (Hz)")
+    return fig
+
+
+def nltv_history_figure(
+    system: NltvSystem, points: Sequence[SteadyState], n_cycles: int = 3
+) -> Figure:
+    """Time histories at chosen frequencies (seed Figures 12-13): slot and net mesh forces over
+    a few mesh cycles, and the stitched force on one physical tooth pair over its engagement."""
+    from solver.errors import SolverInputError
+    from solver.nltv.history import tooth_force_history
+    from solver.nltv.outputs import time_histories
+
+    fig = Figure(figsize=(11, 3.2 * len(points)), layout="constrained")
+    axes = np.atleast_2d(fig.subplots(len(points), 2))
+    for row, steady in zip(axes, points, strict=True):
+        h = time_histories(system, steady)
+        n = min(h.time.size, n_cycles * steady.steps_per_cycle)
+        t_ms = h.time[:n] * 1e3
+        row[0].plot(t_ms, h.net_force[:n] / 1e3, "k-", lw=2, label="net")
+        slots = h.interface_force[:n] / 1e3
+        slots[:: steady.steps_per_cycle] = np.nan  # slots relabel at each cycle start
+        for j in range(slots.shape[1]):
+            row[0].plot(t_ms, slots[:, j], label=f"slot {j}")
+        row[0].set_title(f"{steady.mesh_frequency_hz:.0f} Hz: mesh forces", fontsize=9)
+        row[0].set_xlabel("time (ms)")
+        row[0].set_ylabel("force (kN)")
+        row[0].legend(fontsize=7)
+        try:
+            tooth = tooth_force_history(system, steady)
+        except SolverInputError as exc:
+            row[1].text(0.5, 0.5, str(exc), ha="center", va="center", wrap=True, fontsize=8)
+            continue
+        psi = (tooth.roll_angle - tooth.roll_angle[0]) * _DEG
+        row[1].plot(psi, tooth.force / 1e3, label="dynamic")
+        row[1].plot(psi, tooth.quasi_static_force / 1e3, "--", label="quasi-static (LTCA)")
+        row[1].set_title(f"tooth pair {tooth.pair} over its engagement", fontsize=9)
+        row[1].set_xlabel("pinion roll angle from engagement start (deg)")
+        row[1].set_ylabel("tooth-pair force (kN)")
+        row[1].legend(fontsize=7)
     return fig

@@ -174,3 +174,46 @@ def test_installed_demo_runs_end_to_end(tmp_path: Path) -> None:
         "lti-multi-point.csv",
     ):
         assert (tmp_path / name).stat().st_size > 1000, name
+
+
+def test_nltv_sweep_writes_summary_arrays_and_plots(design_file: Path, tmp_path: Path) -> None:
+    import pyarrow.parquet as pq
+
+    out = tmp_path / "nltv.parquet"
+    code, stdout = _invoke(
+        "nltv",
+        str(design_file),
+        "--synthetic",
+        "--sweep",
+        "500:4000:6",
+        "--record-cycles",
+        "8",
+        "--out",
+        str(out),
+        "--json",
+        "--plot",
+        str(tmp_path / "sweep.png"),
+        "--history-at",
+        "1000",
+        "--history-plot",
+        str(tmp_path / "hist.png"),
+    )
+    assert code == 0, stdout
+    report = json.loads(stdout)
+    assert report["points"] == 6 and report["statuses"] == {"periodic": 6}
+    assert report["coast_model"] == "mirrored drive-side parameters"
+    summary = (tmp_path / "nltv.csv").read_text(encoding="utf-8").splitlines()
+    assert len(summary) == 7 and "dte_rms" in summary[0].split(",")
+    histories = pq.read_table(out)
+    assert json.loads(histories.schema.metadata[b"units"])["net_force"] == "N"
+    assert set(histories.column("point").to_pylist()) == set(range(6))
+    tooth = pq.read_table(tmp_path / "nltv.tooth.parquet")
+    force = np.asarray(tooth.column("force"))
+    assert force.max() > 1e3 and force[0] < 0.2 * force.max()  # one engagement: rises from ~0
+    for png in ("sweep.png", "hist.png"):
+        assert (tmp_path / png).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_nltv_rejects_a_bad_sweep(design_file: Path) -> None:
+    code, err = _stderr("nltv", str(design_file), "--sweep", "5000:100:3")
+    assert code == 2 and "--sweep needs 0 < START < STOP" in err

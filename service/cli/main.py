@@ -26,12 +26,14 @@ from service.cli.common import (
 )
 from service.cli.demo import run_demo
 from service.cli.ltca import ltca_app
+from service.cli.nltv import nltv
 from service.cli.reports import frequency_table_csv, mesh_rows, modes_payload
 from solver.linear import campbell, frequency_response, modes
 from solver.model import build_model
 
 app = typer.Typer(help=__doc__, no_args_is_help=True, add_completion=False)
 app.add_typer(ltca_app, name="ltca")
+app.command("nltv")(nltv)
 
 DesignArg = Annotated[Path, typer.Argument(help="design JSON file (SI units)")]
 LtcaOpt = Annotated[Path | None, typer.Option("--ltca", help="LTCA file, neutral format")]
