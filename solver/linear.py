@@ -87,8 +87,16 @@ class ModalResult:
     dominant_dof: tuple[str, ...]
 
     def __post_init__(self) -> None:
-        _freeze(self, ("natural_frequencies_hz", "shapes", "mesh_energy_fraction",
-                       "mesh_energy_fraction_per_interface", "kinetic_energy_fraction"))
+        _freeze(
+            self,
+            (
+                "natural_frequencies_hz",
+                "shapes",
+                "mesh_energy_fraction",
+                "mesh_energy_fraction_per_interface",
+                "kinetic_energy_fraction",
+            ),
+        )
         if self.shapes.shape != (N_DOF, N_DOF) or len(self.dominant_dof) != N_DOF:
             raise ValueError(f"ModalResult.shapes must be (14, 14), got {self.shapes.shape}")
 
@@ -152,8 +160,10 @@ def modes(model: HypoidModel, pinion_speed: float = 0.0) -> ModalResult:
     per_if[:, ~elastic] = 0.0
     kinetic = np.diag(model.M)[:, None] * phi**2
     return ModalResult(
-        natural_frequencies_hz=omega / (2.0 * np.pi), shapes=phi,
-        mesh_energy_fraction=per_if.sum(axis=0), mesh_energy_fraction_per_interface=per_if,
+        natural_frequencies_hz=omega / (2.0 * np.pi),
+        shapes=phi,
+        mesh_energy_fraction=per_if.sum(axis=0),
+        mesh_energy_fraction_per_interface=per_if,
         kinetic_energy_fraction=kinetic,
         dominant_dof=tuple(DOF_LABELS[i] for i in np.argmax(kinetic, axis=0)),
     )
@@ -202,8 +212,10 @@ class CampbellResult:
     shapes: ComplexArray
 
     def __post_init__(self) -> None:
-        _freeze(self, ("pinion_speeds", "natural_frequencies_hz", "damped_frequencies_hz",
-                       "damping_ratios"))
+        _freeze(
+            self,
+            ("pinion_speeds", "natural_frequencies_hz", "damped_frequencies_hz", "damping_ratios"),
+        )
         _freeze(self, ("eigenvalues", "shapes"), np.complex128)
         _freeze(self, ("whirl",), np.int64)
         n = self.pinion_speeds.shape[0]
@@ -224,8 +236,12 @@ class _SpeedModes:
 def _state_eigen(model: HypoidModel, damping: FloatArray) -> _SpeedModes:
     """Eigenvalues of [[0, I], [−M⁻¹K, −M⁻¹D]] grouped into 14 modes, ascending ω_n."""
     m_inv = 1.0 / np.diag(model.M)
-    a = np.block([[np.zeros((N_DOF, N_DOF)), np.eye(N_DOF)],
-                  [-m_inv[:, None] * model.K, -m_inv[:, None] * damping]])
+    a = np.block(
+        [
+            [np.zeros((N_DOF, N_DOF)), np.eye(N_DOF)],
+            [-m_inv[:, None] * model.K, -m_inv[:, None] * damping],
+        ]
+    )
     w, v = scipy.linalg.eig(a)
     tol = 1e-9 * np.max(np.abs(w))
     cplx = np.flatnonzero(w.imag > tol)
@@ -241,8 +257,7 @@ def _state_eigen(model: HypoidModel, damping: FloatArray) -> _SpeedModes:
     rigid = omega_n < RIGID_MODE_TOLERANCE * np.max(omega_n)
     omega_n[rigid], zeta[rigid], s[rigid] = 0.0, 0.0, 0.0
     shapes = v[:N_DOF, np.concatenate([cplx, first])]
-    shapes = shapes / np.sqrt(np.einsum("ir,i,ir->r", shapes.conj(), np.diag(model.M),
-                                        shapes).real)
+    shapes = shapes / np.sqrt(np.einsum("ir,i,ir->r", shapes.conj(), np.diag(model.M), shapes).real)
     order = np.argsort(omega_n)
     return _SpeedModes(s[order], omega_n[order], zeta[order], shapes[:, order])
 
@@ -275,8 +290,9 @@ def _match(model: HypoidModel, prev: _SpeedModes, cur: _SpeedModes) -> IntArray:
     return np.asarray(cols, dtype=np.int64)
 
 
-def campbell(model: HypoidModel, pinion_speeds: npt.ArrayLike, *,
-             gyroscopic: bool = True) -> CampbellResult:
+def campbell(
+    model: HypoidModel, pinion_speeds: npt.ArrayLike, *, gyroscopic: bool = True
+) -> CampbellResult:
     """Damped gyroscopic eigenvalues against pinion speed (physics.md §4, §7.16).
 
     Solves the state-space eigenproblem of [[0, I], [−M⁻¹K, −M⁻¹(C + G(Ω_p))]] at each speed,
@@ -315,17 +331,18 @@ def campbell(model: HypoidModel, pinion_speeds: npt.ArrayLike, *,
         cur = _state_eigen(model, model.C + speed * g1)
         if found:
             cols = _match(model, found[-1], cur)
-            cur = _SpeedModes(cur.s[cols], cur.omega_n[cols], cur.zeta[cols],
-                              cur.shapes[:, cols])
+            cur = _SpeedModes(cur.s[cols], cur.omega_n[cols], cur.zeta[cols], cur.shapes[:, cols])
         found.append(cur)
     s = np.array([f.s for f in found])
     shapes = np.array([f.shapes for f in found])
     return CampbellResult(
-        pinion_speeds=speeds, eigenvalues=s,
+        pinion_speeds=speeds,
+        eigenvalues=s,
         natural_frequencies_hz=np.array([f.omega_n for f in found]) / (2.0 * np.pi),
         damped_frequencies_hz=s.imag / (2.0 * np.pi),
         damping_ratios=np.array([f.zeta for f in found]),
-        whirl=np.array([_whirl(model, f.shapes) for f in found]), shapes=shapes,
+        whirl=np.array([_whirl(model, f.shapes) for f in found]),
+        shapes=shapes,
     )
 
 
@@ -387,23 +404,44 @@ class FrequencyResponse:
 
     def __post_init__(self) -> None:
         _freeze(self, ("mesh_frequencies_hz", "excitation_frequencies_hz", "line_of_action"))
-        _freeze(self, ("te", "displacement", "dte", "mesh_force", "net_force", "net_force_loa",
-                       "angular_dte"), np.complex128)
+        _freeze(
+            self,
+            (
+                "te",
+                "displacement",
+                "dte",
+                "mesh_force",
+                "net_force",
+                "net_force_loa",
+                "angular_dte",
+            ),
+            np.complex128,
+        )
         n, n_if = self.mesh_frequencies_hz.shape[0], self.te.shape[0]
-        expected = {"displacement": (n, N_DOF), "dte": (n, n_if), "mesh_force": (n, n_if),
-                    "net_force": (n, 3), "net_force_loa": (n,), "angular_dte": (n,)}
+        expected = {
+            "displacement": (n, N_DOF),
+            "dte": (n, n_if),
+            "mesh_force": (n, n_if),
+            "net_force": (n, 3),
+            "net_force_loa": (n,),
+            "angular_dte": (n,),
+        }
         for name, shape in expected.items():
             if getattr(self, name).shape != shape:
                 raise ValueError(f"FrequencyResponse.{name} must have shape {shape}")
 
 
-def _te_amplitudes(model: HypoidModel, excitation: str, te_amplitude: float | None,
-                   harmonic: int) -> ComplexArray:
+def _te_amplitudes(
+    model: HypoidModel, excitation: str, te_amplitude: float | None, harmonic: int
+) -> ComplexArray:
     """Ê_j, shape (n_if,), m: the same angular TE projected on each interface (λ̄_gz,j Δθ̂)."""
     lam_g = model.mesh.h_gear[:, 5]
     if excitation == "unit":
-        a = model.design.operating.transmission_error_amplitude if te_amplitude is None \
+        a = (
+            model.design.operating.transmission_error_amplitude
+            if te_amplitude is None
             else te_amplitude
+        )
         return np.asarray(lam_g * (a / model.lambda_gz_mean), dtype=np.complex128)
     if excitation == "loaded_te":
         harmonics = model.mesh.te_harmonics
@@ -484,9 +522,16 @@ def frequency_response(
     net = force @ model.mesh.line_of_action
     loa = model.mean_line_of_action
     return FrequencyResponse(
-        mesh_frequencies_hz=freqs, excitation_frequencies_hz=harmonic * freqs,
-        harmonic=harmonic, te=te, displacement=q, dte=dte, mesh_force=force, net_force=net,
-        net_force_loa=net @ loa, angular_dte=model.speed_ratio * q[:, TH_PZ] - q[:, TH_GZ],
+        mesh_frequencies_hz=freqs,
+        excitation_frequencies_hz=harmonic * freqs,
+        harmonic=harmonic,
+        te=te,
+        displacement=q,
+        dte=dte,
+        mesh_force=force,
+        net_force=net,
+        net_force_loa=net @ loa,
+        angular_dte=model.speed_ratio * q[:, TH_PZ] - q[:, TH_GZ],
         line_of_action=loa,
     )
 
@@ -548,10 +593,12 @@ def contact_loss_band(freq_response: FrequencyResponse, mean_force: float) -> Co
     f = freq_response.mesh_frequencies_hz
     mask = np.abs(freq_response.net_force_loa) >= mean_force
     edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
-    intervals = tuple((float(f[a]), float(f[b - 1])) for a, b in zip(edges[::2], edges[1::2],
-                                                                      strict=True))
-    return ContactLossBand(mesh_frequencies_hz=f, mask=mask, mean_force=float(mean_force),
-                           intervals=intervals)
+    intervals = tuple(
+        (float(f[a]), float(f[b - 1])) for a, b in zip(edges[::2], edges[1::2], strict=True)
+    )
+    return ContactLossBand(
+        mesh_frequencies_hz=f, mask=mask, mean_force=float(mean_force), intervals=intervals
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -587,8 +634,7 @@ class ModelComparison:
     stiffness_difference_relative: float
 
     def __post_init__(self) -> None:
-        _freeze(self, ("angular_dte_difference", "net_force_difference",
-                       "stiffness_difference"))
+        _freeze(self, ("angular_dte_difference", "net_force_difference", "stiffness_difference"))
 
 
 def _differences(multi: ComplexArray, single: ComplexArray) -> tuple[FloatArray, float]:
@@ -596,8 +642,9 @@ def _differences(multi: ComplexArray, single: ComplexArray) -> tuple[FloatArray,
     return diff / np.abs(single), float(np.max(diff) / np.max(np.abs(single)))
 
 
-def compare_models(design: Design, single: MeanMesh, multi: MeanMesh,
-                   freqs: npt.ArrayLike) -> ModelComparison:
+def compare_models(
+    design: Design, single: MeanMesh, multi: MeanMesh, freqs: npt.ArrayLike
+) -> ModelComparison:
     """Compare the unit-TE LTI response of single- and multi-point meshes of one design.
 
     Both models get the same TE amplitude a (``design.operating.transmission_error_amplitude``)
@@ -636,9 +683,15 @@ def compare_models(design: Design, single: MeanMesh, multi: MeanMesh,
     s = 1.0 / np.sqrt(np.diag(m_s.M))
     scaled = np.outer(s, s)
     return ModelComparison(
-        single=r_s, multi=r_m, angular_dte_difference=dte, net_force_difference=force,
-        max_angular_dte_difference=dte_max, max_net_force_difference=force_max,
-        stiffness_difference=dk, stiffness_difference_norm=float(np.linalg.norm(dk)),
-        stiffness_difference_relative=float(np.linalg.norm(dk * scaled, 2)
-                                            / np.linalg.norm(m_s.K_mesh * scaled, 2)),
+        single=r_s,
+        multi=r_m,
+        angular_dte_difference=dte,
+        net_force_difference=force,
+        max_angular_dte_difference=dte_max,
+        max_net_force_difference=force_max,
+        stiffness_difference=dk,
+        stiffness_difference_norm=float(np.linalg.norm(dk)),
+        stiffness_difference_relative=float(
+            np.linalg.norm(dk * scaled, 2) / np.linalg.norm(m_s.K_mesh * scaled, 2)
+        ),
     )

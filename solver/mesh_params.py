@@ -137,8 +137,9 @@ def constant_mesh(design: Design) -> MeanMesh:
     if mc is None:
         raise ValueError(f"design {design.name!r} has no mesh_constant block")
     fp, fg = design.frames.pinion, design.frames.gear
-    h_p = directional_vector(mc.point, mc.line_of_action, fp.origin_array, fp.axes)
-    h_g = directional_vector(mc.point, mc.line_of_action, fg.origin_array, fg.axes)
+    loa = np.array(mc.line_of_action) / np.linalg.norm(mc.line_of_action)  # exactly unit
+    h_p = directional_vector(mc.point, loa, fp.origin_array, fp.axes)
+    h_g = directional_vector(mc.point, loa, fg.origin_array, fg.axes)
     force = design.operating.pinion_torque / h_p[5]
     return MeanMesh(
         kind="single",

@@ -47,9 +47,20 @@ GEAR = slice(6, 12)
 RIGID_EIGENVALUE_TOLERANCE = 1e-12
 #: DOF names, in the order of q.
 DOF_LABELS: tuple[str, ...] = (
-    "x_p", "y_p", "z_p", "theta_px", "theta_py", "theta_pz",
-    "x_g", "y_g", "z_g", "theta_gx", "theta_gy", "theta_gz",
-    "theta_e", "theta_L",
+    "x_p",
+    "y_p",
+    "z_p",
+    "theta_px",
+    "theta_py",
+    "theta_pz",
+    "x_g",
+    "y_g",
+    "z_g",
+    "theta_gx",
+    "theta_gy",
+    "theta_gz",
+    "theta_e",
+    "theta_L",
 )
 
 
@@ -106,10 +117,16 @@ class HypoidModel:
 
     def __post_init__(self) -> None:
         n_if = self.mesh.n_interfaces
-        shapes = {"M": (N_DOF, N_DOF), "K_structure": (N_DOF, N_DOF),
-                  "K_mesh": (N_DOF, N_DOF), "C_structure": (N_DOF, N_DOF),
-                  "C_mesh": (N_DOF, N_DOF), "h_tilde": (n_if, N_DOF),
-                  "mesh_stiffness": (n_if,), "mesh_damping": (n_if,)}
+        shapes = {
+            "M": (N_DOF, N_DOF),
+            "K_structure": (N_DOF, N_DOF),
+            "K_mesh": (N_DOF, N_DOF),
+            "C_structure": (N_DOF, N_DOF),
+            "C_mesh": (N_DOF, N_DOF),
+            "h_tilde": (n_if, N_DOF),
+            "mesh_stiffness": (n_if,),
+            "mesh_damping": (n_if,),
+        }
         for name, shape in shapes.items():
             arr = frozen_array(getattr(self, name))
             if arr.shape != shape:
@@ -202,9 +219,15 @@ def _body_mass(body: RigidBody) -> FloatArray:
 def mass_matrix(design: Design) -> FloatArray:
     """Diagonal mass matrix M, shape (14, 14), kg and kg·m² (O_l at the centre of mass)."""
     b = design.bodies
-    return np.diag(np.concatenate([
-        _body_mass(b.pinion), _body_mass(b.gear), [b.engine.inertia, b.load.inertia],
-    ]))
+    return np.diag(
+        np.concatenate(
+            [
+                _body_mass(b.pinion),
+                _body_mass(b.gear),
+                [b.engine.inertia, b.load.inertia],
+            ]
+        )
+    )
 
 
 def _spring(i: int, j: int, k: float) -> FloatArray:
@@ -229,8 +252,7 @@ def structure_stiffness(design: Design) -> FloatArray:
     k[PINION, PINION] = design.supports.pinion.matrix()
     k[GEAR, GEAR] = design.supports.gear.matrix()
     s = design.shafts
-    return k + _shafts(s.engine_to_pinion.torsional_stiffness,
-                       s.gear_to_load.torsional_stiffness)
+    return k + _shafts(s.engine_to_pinion.torsional_stiffness, s.gear_to_load.torsional_stiffness)
 
 
 def h_tilde(mesh: MeanMesh) -> FloatArray:
@@ -262,8 +284,10 @@ def _element_damping(design: Design, mesh: MeanMesh) -> tuple[FloatArray, FloatA
     """(C_structure (14, 14), c̄_j (n_if,)) of the element damping construction."""
     d, b, s = design.damping, design.bodies, design.shafts
     c = np.zeros((N_DOF, N_DOF))
-    for sl, body, support in ((PINION, b.pinion, design.supports.pinion),
-                              (GEAR, b.gear, design.supports.gear)):
+    for sl, body, support in (
+        (PINION, b.pinion, design.supports.pinion),
+        (GEAR, b.gear, design.supports.gear),
+    ):
         c[sl, sl] = _support_damping(_body_mass(body), support.matrix(), d.support_ratio)
 
     def series(i1: float, i2: float) -> float:
@@ -367,8 +391,15 @@ def build_model(design: Design, mesh: MeanMesh) -> HypoidModel:
     else:
         c_s, c_j = modal_damping(k_s + k_m, m, design.damping.modal), np.zeros(mesh.n_interfaces)
     return HypoidModel(
-        design=design, mesh=mesh, M=m, K_structure=k_s, K_mesh=k_m, C_structure=c_s,
-        C_mesh=_interface_sum(h, c_j), h_tilde=h, mesh_stiffness=mesh.stiffness,
+        design=design,
+        mesh=mesh,
+        M=m,
+        K_structure=k_s,
+        K_mesh=k_m,
+        C_structure=c_s,
+        C_mesh=_interface_sum(h, c_j),
+        h_tilde=h,
+        mesh_stiffness=mesh.stiffness,
         mesh_damping=c_j,
     )
 
@@ -430,13 +461,21 @@ class StaticSolution:
     balance_residual: float
 
     def __post_init__(self) -> None:
-        for name in ("displacement", "approach", "mesh_force", "pinion_bearing_force",
-                     "pinion_bearing_moment", "gear_bearing_force", "gear_bearing_moment"):
+        for name in (
+            "displacement",
+            "approach",
+            "mesh_force",
+            "pinion_bearing_force",
+            "pinion_bearing_moment",
+            "gear_bearing_force",
+            "gear_bearing_moment",
+        ):
             object.__setattr__(self, name, frozen_array(getattr(self, name)))
 
 
-def _bearing_reaction(support: Support, q: FloatArray, axes: FloatArray
-                      ) -> tuple[FloatArray, FloatArray]:
+def _bearing_reaction(
+    support: Support, q: FloatArray, axes: FloatArray
+) -> tuple[FloatArray, FloatArray]:
     """Support force and moment on one body (q: its 6 DOFs), each shape (3,), global frame."""
     r = -support.matrix() @ q
     return axes @ r[:3], axes @ r[3:]
@@ -484,9 +523,16 @@ def static_equilibrium(model: HypoidModel, pinion_torque: float | None = None) -
     fp, mp = _bearing_reaction(supports.pinion, q[PINION], frames.pinion.axes)
     fg, mg = _bearing_reaction(supports.gear, q[GEAR], frames.gear.axes)
     return StaticSolution(
-        displacement=q, approach=approach, mesh_force=force,
-        total_mesh_force=float(np.sum(force)), pinion_torque=t_e, load_torque=t_l,
-        pinion_bearing_force=fp, pinion_bearing_moment=mp,
-        gear_bearing_force=fg, gear_bearing_moment=mg, equation_residual=residual,
+        displacement=q,
+        approach=approach,
+        mesh_force=force,
+        total_mesh_force=float(np.sum(force)),
+        pinion_torque=t_e,
+        load_torque=t_l,
+        pinion_bearing_force=fp,
+        pinion_bearing_moment=mp,
+        gear_bearing_force=fg,
+        gear_bearing_moment=mg,
+        equation_residual=residual,
         balance_residual=float(abs(t_e - force @ mesh.h_pinion[:, 5]) / t_e),
     )

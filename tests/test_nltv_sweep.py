@@ -73,8 +73,15 @@ def test_softening_jump_and_hysteresis_at_light_load(design: Design) -> None:
     assert up[0].ratio > 1 and down[0].ratio < 1
     assert up[0].to_hz > down[0].from_hz
     assert lo <= up[0].to_hz and down[0].from_hz <= hi
-    # outside the band both sweeps coincide
-    outside = (f < lo - 1e-9) | (f > hi + 1e-9)
+    # outside the bands both sweeps coincide wherever both are periodic (the RMS of a
+    # non-periodic recording is not a converged quantity, and is reported as such)
+    outside = np.ones(f.size, dtype=bool)
+    for a, b in result.hysteresis_hz:
+        outside &= (f < a - 1e-9) | (f > b + 1e-9)
+    periodic = np.array([u.status == d.status == "periodic" for u, d in
+                         zip(result.sweeps["up"], result.sweeps["down"], strict=True)])
+    outside &= periodic
+    assert outside.sum() >= 10
     np.testing.assert_allclose(
         result.dte_rms["up"][outside], result.dte_rms["down"][outside], rtol=1e-3
     )

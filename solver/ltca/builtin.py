@@ -202,8 +202,15 @@ class BuiltinGeometry:
     virtual_pitch_radii: tuple[float, float]
 
     def __post_init__(self) -> None:
-        for name in ("mean_point", "line_of_action", "nominal_normal", "pitch_normal",
-                     "path_direction", "face_direction", "contact_line_direction"):
+        for name in (
+            "mean_point",
+            "line_of_action",
+            "nominal_normal",
+            "pitch_normal",
+            "path_direction",
+            "face_direction",
+            "contact_line_direction",
+        ):
             arr = np.array(getattr(self, name), dtype=np.float64, copy=True)
             arr.flags.writeable = False
             object.__setattr__(self, name, arr)
@@ -251,12 +258,12 @@ class _Cells:
     pair: IntArray
     position: FloatArray
     normal: FloatArray
-    lever: FloatArray          # s λ_pz > 0, m (s = +1 drive, −1 coast)
-    gap: FloatArray            # ease-off separation g, m
-    stiffness: FloatArray      # k = c' Δl, N/m
-    length: FloatArray         # Δl, m
+    lever: FloatArray  # s λ_pz > 0, m (s = +1 drive, −1 coast)
+    gap: FloatArray  # ease-off separation g, m
+    stiffness: FloatArray  # k = c' Δl, N/m
+    length: FloatArray  # Δl, m
     curvature_radius: FloatArray  # relative radius R' of the Hertz line contact, m
-    bounds: IntArray           # shape (n_roll + 1,): cells of roll k are bounds[k]:bounds[k+1]
+    bounds: IntArray  # shape (n_roll + 1,): cells of roll k are bounds[k]:bounds[k+1]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -304,8 +311,9 @@ class _Blank:
 
     def radial(self, psi: FloatArray) -> FloatArray:
         """Gear radial unit vectors e_r at angles ψ from X_g, shape (n, 3)."""
-        out: FloatArray = (np.cos(psi)[:, None] * self.axes_g[:, 0]
-                           + np.sin(psi)[:, None] * self.axes_g[:, 1])
+        out: FloatArray = (
+            np.cos(psi)[:, None] * self.axes_g[:, 0] + np.sin(psi)[:, None] * self.axes_g[:, 1]
+        )
         return out
 
     def point(self, psi: FloatArray, z: FloatArray) -> FloatArray:
@@ -325,14 +333,16 @@ class _Blank:
         """n₀ = f cos α (cos β t_g + sin β g) ± sin α m̂ (f = +1 drive, −1 coast), (n, 3)."""
         t_g, g, m = self.triad(psi)
         spiral = math.cos(self.beta) * t_g + math.sin(self.beta) * g
-        out: FloatArray = (flank_sign * math.cos(alpha) * spiral
-                           + self.pressure_sign * math.sin(alpha) * m)
+        out: FloatArray = (
+            flank_sign * math.cos(alpha) * spiral + self.pressure_sign * math.sin(alpha) * m
+        )
         return out
 
     def relative_velocity(self, r: FloatArray) -> FloatArray:
         """w = Z_g × (r − O_g) − (N_g/N_p) Z_p × (r − O_p), shape like r (m per rad of gear)."""
-        out: FloatArray = (np.cross(self.z_g, r - self.origin_g)
-                           - self.ratio * np.cross(self.z_p, r - self.origin_p))
+        out: FloatArray = np.cross(self.z_g, r - self.origin_g) - self.ratio * np.cross(
+            self.z_p, r - self.origin_p
+        )
         return out
 
     def pinion_radial(self, r: FloatArray) -> FloatArray:
@@ -364,11 +374,15 @@ class _Blank:
 def _blank(design: Design, pressure_component: PressureComponent) -> _Blank:
     geo = design.geometry
     return _Blank(
-        origin_g=design.frames.gear.origin_array, axes_g=design.frames.gear.axes,
-        origin_p=design.frames.pinion.origin_array, z_p=design.frames.pinion.axes[:, 2],
-        r_gm=geo.gear_mean_pitch_radius, r_pm=geo.pinion_mean_pitch_radius,
+        origin_g=design.frames.gear.origin_array,
+        axes_g=design.frames.gear.axes,
+        origin_p=design.frames.pinion.origin_array,
+        z_p=design.frames.pinion.axes[:, 2],
+        r_gm=geo.gear_mean_pitch_radius,
+        r_pm=geo.pinion_mean_pitch_radius,
         gamma=math.radians(geo.gear_pitch_angle_deg),
-        beta=math.radians(geo.gear_mean_spiral_angle_deg), ratio=design.ratio,
+        beta=math.radians(geo.gear_mean_spiral_angle_deg),
+        ratio=design.ratio,
         pressure_sign=1.0 if pressure_component == "toward_pinion" else -1.0,
     )
 
@@ -380,8 +394,10 @@ def _frame_shaft_angle_and_offset(blank: _Blank) -> tuple[float, float]:
     d = blank.origin_p - blank.origin_g
     cross = np.cross(z_g, z_p)
     if np.linalg.norm(cross) < PARALLEL_AXES:
-        raise SolverInputError("frames: the pinion and gear spin axes are parallel; "
-                               "a hypoid or bevel pair needs a shaft angle > 0")
+        raise SolverInputError(
+            "frames: the pinion and gear spin axes are parallel; "
+            "a hypoid or bevel pair needs a shaft angle > 0"
+        )
     return angle, abs(float(np.dot(d, _unit(cross))))
 
 
@@ -391,11 +407,13 @@ def _check_frames(design: Design, blank: _Blank) -> tuple[float, float]:
     if abs(math.degrees(angle) - geo.shaft_angle_deg) > SHAFT_ANGLE_TOLERANCE_DEG:
         raise SolverInputError(
             f"geometry.shaft_angle_deg = {geo.shaft_angle_deg:g} disagrees with the frames: the "
-            f"angle between frames.pinion.z and frames.gear.z is {math.degrees(angle):.3f}°")
+            f"angle between frames.pinion.z and frames.gear.z is {math.degrees(angle):.3f}°"
+        )
     if abs(offset - geo.hypoid_offset) > OFFSET_TOLERANCE * geo.gear_mean_pitch_radius:
         raise SolverInputError(
             f"geometry.hypoid_offset = {geo.hypoid_offset:g} m disagrees with the frames: the "
-            f"pinion and gear axes of frames.pinion / frames.gear are {offset:.6g} m apart")
+            f"pinion and gear axes of frames.pinion / frames.gear are {offset:.6g} m apart"
+        )
     return angle, offset
 
 
@@ -403,8 +421,14 @@ def _check_frames(design: Design, blank: _Blank) -> tuple[float, float]:
 # Mean point
 
 
-def _residual(blank: _Blank, rule: MeanPointRule, alpha: float, flank_sign: float,
-              psi: FloatArray, z: FloatArray) -> FloatArray:
+def _residual(
+    blank: _Blank,
+    rule: MeanPointRule,
+    alpha: float,
+    flank_sign: float,
+    psi: FloatArray,
+    z: FloatArray,
+) -> FloatArray:
     """Closure residual at mean-circle points (ψ, z), shape (n,).
 
     ``conjugate``: n₀ · w / r_gm (not normalized by |w|, so that a rolling pitch point, w = 0,
@@ -426,22 +450,30 @@ def _tangency_defect(blank: _Blank, psi: float, z: float) -> float:
     return math.asin(min(1.0, abs(float(np.sum(m_hat * blank.pinion_tangent(r))))))
 
 
-def _mean_point_candidates(blank: _Blank, rule: MeanPointRule, alpha: float,
-                           flank_sign: float) -> list[tuple[float, float]]:
+def _mean_point_candidates(
+    blank: _Blank, rule: MeanPointRule, alpha: float, flank_sign: float
+) -> list[tuple[float, float]]:
     """All roots (ψ, z) of the closure residual where the pinion faces the gear's tooth side."""
     psis = np.linspace(-math.pi, math.pi, MEAN_POINT_SCAN + 1)
     heights = blank.heights(psis)
     found: list[tuple[float, float]] = []
     for branch in (0, 1):
+
         def f(psi: float, branch: int = branch) -> float:
             one = np.array([psi])
-            return float(_residual(blank, rule, alpha, flank_sign, one,
-                                   blank.heights(one)[:, branch])[0])
+            return float(
+                _residual(blank, rule, alpha, flank_sign, one, blank.heights(one)[:, branch])[0]
+            )
 
         vals = _residual(blank, rule, alpha, flank_sign, psis, heights[:, branch])
-        for i in np.flatnonzero(vals[:-1] * vals[1:] <= 0.0):   # NaN compares False
-            psi = (float(psis[i]) if vals[i] == 0.0 else float(psis[i + 1]) if vals[i + 1] == 0.0
-                   else float(brentq(f, psis[i], psis[i + 1], xtol=1e-15, rtol=SOLVE_RTOL)))
+        for i in np.flatnonzero(vals[:-1] * vals[1:] <= 0.0):  # NaN compares False
+            psi = (
+                float(psis[i])
+                if vals[i] == 0.0
+                else float(psis[i + 1])
+                if vals[i + 1] == 0.0
+                else float(brentq(f, psis[i], psis[i + 1], xtol=1e-15, rtol=SOLVE_RTOL))
+            )
             z = float(blank.heights(np.array([psi]))[0, branch])
             r = blank.point(np.array([psi]), np.array([z]))
             faces = float(np.sum(blank.pinion_radial(r) * blank.triad(np.array([psi]))[2])) < 0.0
@@ -450,26 +482,33 @@ def _mean_point_candidates(blank: _Blank, rule: MeanPointRule, alpha: float,
     return found
 
 
-def _mean_point(design: Design, blank: _Blank, rule: MeanPointRule,
-                flank: Flank) -> tuple[float, float]:
+def _mean_point(
+    design: Design, blank: _Blank, rule: MeanPointRule, flank: Flank
+) -> tuple[float, float]:
     """(ψ, z) of the mean point; SolverInputError naming the geometry fields if none exists."""
-    found = _mean_point_candidates(blank, rule, _pressure_angle(design, flank),
-                                   1.0 if flank == "drive" else -1.0)
+    found = _mean_point_candidates(
+        blank, rule, _pressure_angle(design, flank), 1.0 if flank == "drive" else -1.0
+    )
     if not found:
-        what = (f"where the nominal {flank} normal (normal_pressure_angle_{flank}_deg, "
-                "gear_mean_spiral_angle_deg, gear_pitch_angle_deg) is conjugate"
-                if rule == "conjugate" else "where the pitch surfaces are tangent")
+        what = (
+            f"where the nominal {flank} normal (normal_pressure_angle_{flank}_deg, "
+            "gear_mean_spiral_angle_deg, gear_pitch_angle_deg) is conjugate"
+            if rule == "conjugate"
+            else "where the pitch surfaces are tangent"
+        )
         raise SolverInputError(
             "no mean contact point: no point of the gear mean circle (geometry."
             f"gear_mean_pitch_radius = {blank.r_gm:g} m) lies at geometry."
             f"pinion_mean_pitch_radius = {blank.r_pm:g} m from the pinion axis (frames.pinion) "
-            f"on the tooth side of the gear pitch cone {what}; check the radii and frames")
+            f"on the tooth side of the gear pitch cone {what}; check the radii and frames"
+        )
     if rule == "conjugate":  # the conjugate point nearest to pitch-surface tangency
         return min(found, key=lambda c: _tangency_defect(blank, *c))
 
     def distance(c: tuple[float, float]) -> float:
         r = blank.point(np.array([c[0]]), np.array([c[1]]))[0]
         return float(np.linalg.norm(r - blank.origin_p))
+
     return min(found, key=distance)
 
 
@@ -489,12 +528,14 @@ def _pinion_spiral_angle(design: Design, m_mn: float) -> float:
         raise SolverInputError(
             f"geometry.pinion_mean_pitch_radius = {design.geometry.pinion_mean_pitch_radius:g} m "
             f"is too small for the mean normal module {m_mn:.6g} m (from gear_mean_pitch_radius, "
-            f"gear_mean_spiral_angle_deg, teeth.gear): N_p m_mn / (2 r_pm) = {cos_bp:.4f} > 1")
+            f"gear_mean_spiral_angle_deg, teeth.gear): N_p m_mn / (2 r_pm) = {cos_bp:.4f} > 1"
+        )
     return math.acos(cos_bp)
 
 
-def _profile_contact_ratio(z_v: tuple[float, float], m_mn: float, depth: float,
-                           alpha: float) -> tuple[float, tuple[float, float]]:
+def _profile_contact_ratio(
+    z_v: tuple[float, float], m_mn: float, depth: float, alpha: float
+) -> tuple[float, tuple[float, float]]:
     """ε_α of the normal-section virtual spur pair (equal addenda depth/2), and its pitch radii."""
     r_v = (0.5 * z_v[0] * m_mn, 0.5 * z_v[1] * m_mn)
     path = -(r_v[0] + r_v[1]) * math.sin(alpha)
@@ -582,8 +623,10 @@ def ltca_geometry(
 
     rho_hat = _unit(blank.pinion_radial(p[None, :])[0])
     delta_p = math.atan2(abs(float(m_hat @ blank.z_p)), abs(float(m_hat @ rho_hat)))
-    z_v = (design.teeth.pinion / (math.cos(delta_p) * math.cos(beta_p) ** 3),
-           design.teeth.gear / (math.cos(blank.gamma) * math.cos(blank.beta) ** 3))
+    z_v = (
+        design.teeth.pinion / (math.cos(delta_p) * math.cos(beta_p) ** 3),
+        design.teeth.gear / (math.cos(blank.gamma) * math.cos(blank.beta) ** 3),
+    )
     depth = geo.working_depth if geo.working_depth is not None else DEFAULT_DEPTH_IN_MODULES * m_mn
     eps_a, r_v = _profile_contact_ratio(z_v, m_mn, depth, alpha)
     if not eps_a > 0.0:
@@ -601,18 +644,36 @@ def ltca_geometry(
     lam_p = float(n_p @ np.cross(blank.z_p, p - blank.origin_p))
     lam_g = float(n_p @ np.cross(blank.z_g, p - blank.origin_g))
     return BuiltinGeometry(
-        flank=flank, mean_point_rule=mean_point, mean_point=p, line_of_action=n_p,
-        nominal_normal=n0, pitch_normal=m_hat, path_direction=path, face_direction=g,
-        contact_line_direction=line, lambda_pz=lam_p, lambda_gz=lam_g,
+        flank=flank,
+        mean_point_rule=mean_point,
+        mean_point=p,
+        line_of_action=n_p,
+        nominal_normal=n0,
+        pitch_normal=m_hat,
+        path_direction=path,
+        face_direction=g,
+        contact_line_direction=line,
+        lambda_pz=lam_p,
+        lambda_gz=lam_g,
         conjugacy_correction=_angle(n0, n_p),
         pitch_tangency_defect=_tangency_defect(blank, psi, z),
-        shaft_angle=shaft_angle, hypoid_offset=offset, mean_normal_module=m_mn,
-        working_depth=depth, pinion_spiral_angle=beta_p, pinion_pitch_angle=delta_p,
-        base_spiral_angle=beta_b, virtual_teeth=z_v, base_pitch=base_pitch,
-        path_length=eps_a * base_pitch, face_width=geo.face_width,
-        contact_ratio_profile=eps_a, contact_ratio_face=eps_b,
-        contact_ratio_total=eps_a + eps_b, stiffness_per_length=c_prime,
-        line_stiffness=c_prime * geo.face_width / math.cos(beta_b), virtual_pitch_radii=r_v,
+        shaft_angle=shaft_angle,
+        hypoid_offset=offset,
+        mean_normal_module=m_mn,
+        working_depth=depth,
+        pinion_spiral_angle=beta_p,
+        pinion_pitch_angle=delta_p,
+        base_spiral_angle=beta_b,
+        virtual_teeth=z_v,
+        base_pitch=base_pitch,
+        path_length=eps_a * base_pitch,
+        face_width=geo.face_width,
+        contact_ratio_profile=eps_a,
+        contact_ratio_face=eps_b,
+        contact_ratio_total=eps_a + eps_b,
+        stiffness_per_length=c_prime,
+        line_stiffness=c_prime * geo.face_width / math.cos(beta_b),
+        virtual_pitch_radii=r_v,
     )
 
 
@@ -634,13 +695,17 @@ def _check_conjugacy_correction(angle: float, flank: Flank, where: str) -> None:
             f"the nominal {flank} normal is {math.degrees(angle):.1f}° from conjugate {where} "
             f"(limit {MAX_CONJUGACY_CORRECTION_DEG:g}°): the blank geometry (pressure and spiral "
             "angles, pitch angle and radii) and the frames do not describe a conjugate pair "
-            "there; try the other mean_point rule")
+            "there; try the other mean_point rule"
+        )
 
 
 def _pressure_angle(design: Design, flank: Flank) -> float:
     geo = design.geometry
-    return math.radians(geo.normal_pressure_angle_drive_deg if flank == "drive"
-                        else geo.normal_pressure_angle_coast_deg)
+    return math.radians(
+        geo.normal_pressure_angle_drive_deg
+        if flank == "drive"
+        else geo.normal_pressure_angle_coast_deg
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -663,33 +728,41 @@ def _segments(geom: BuiltinGeometry, centre: FloatArray) -> tuple[FloatArray, Fl
     return lo, hi
 
 
-def _cell_grid(geom: BuiltinGeometry, roll_angles: FloatArray, mesh_pitch: float,
-               cells_per_line: int) -> tuple[IntArray, IntArray, FloatArray, FloatArray,
-                                             FloatArray]:
+def _cell_grid(
+    geom: BuiltinGeometry, roll_angles: FloatArray, mesh_pitch: float, cells_per_line: int
+) -> tuple[IntArray, IntArray, FloatArray, FloatArray, FloatArray]:
     """(roll index, pair, ξ, η, Δl) of every potential cell, sorted by roll then pair."""
-    u = roll_angles / mesh_pitch                       # pitches rolled
-    reach = (0.5 * geom.path_length + 0.5 * geom.face_width * math.tan(geom.base_spiral_angle))
+    u = roll_angles / mesh_pitch  # pitches rolled
+    reach = 0.5 * geom.path_length + 0.5 * geom.face_width * math.tan(geom.base_spiral_angle)
     reach_pitches = reach / geom.base_pitch
-    labels = np.arange(math.floor(u.min() - reach_pitches) - 1,
-                       math.ceil(u.max() + reach_pitches) + 2, dtype=np.int64)
-    centre = geom.base_pitch * (u[:, None] - labels[None, :])     # (n_roll, n_labels), m
+    labels = np.arange(
+        math.floor(u.min() - reach_pitches) - 1,
+        math.ceil(u.max() + reach_pitches) + 2,
+        dtype=np.int64,
+    )
+    centre = geom.base_pitch * (u[:, None] - labels[None, :])  # (n_roll, n_labels), m
     lo, hi = _segments(geom, centre)
     k_idx, j_idx = np.nonzero(hi - lo > MIN_SEGMENT_FRACTION * geom.face_width)
     frac = (np.arange(cells_per_line) + 0.5) / cells_per_line
     lo_c, hi_c = lo[k_idx, j_idx], hi[k_idx, j_idx]
-    s = lo_c[:, None] + (hi_c - lo_c)[:, None] * frac[None, :]       # (n_seg, cells)
+    s = lo_c[:, None] + (hi_c - lo_c)[:, None] * frac[None, :]  # (n_seg, cells)
     c_xi = float(np.dot(geom.contact_line_direction, geom.path_direction))
     c_eta = float(np.dot(geom.contact_line_direction, geom.face_direction))
     xi = centre[k_idx, j_idx][:, None] + s * c_xi
     eta = s * c_eta
     dl = np.repeat((hi_c - lo_c) / cells_per_line, cells_per_line)
-    return (np.repeat(k_idx, cells_per_line).astype(np.int64),
-            np.repeat(labels[j_idx], cells_per_line), xi.ravel(), eta.ravel(), dl)
+    return (
+        np.repeat(k_idx, cells_per_line).astype(np.int64),
+        np.repeat(labels[j_idx], cells_per_line),
+        xi.ravel(),
+        eta.ravel(),
+        dl,
+    )
 
 
 def _curvature_radius(geom: BuiltinGeometry, xi: FloatArray, alpha: float) -> FloatArray:
     """Relative radius R' = ρ_p ρ_g / (ρ_p + ρ_g) of the normal-section virtual gears, m."""
-    side = 1.0 if geom.flank == "drive" else -1.0   # drive: contact runs pinion root → tip
+    side = 1.0 if geom.flank == "drive" else -1.0  # drive: contact runs pinion root → tip
     xi_n = side * xi * math.cos(geom.base_spiral_angle)
     floor = MIN_CURVATURE_RADIUS_MODULES * geom.mean_normal_module
     rho_p = np.maximum(geom.virtual_pitch_radii[0] * math.sin(alpha) + xi_n, floor)
@@ -698,32 +771,51 @@ def _curvature_radius(geom: BuiltinGeometry, xi: FloatArray, alpha: float) -> Fl
     return out
 
 
-def _build_cells(design: Design, geom: BuiltinGeometry, roll_angles: FloatArray,
-                 cells_per_line: int, pressure_component: PressureComponent) -> _Cells:
+def _build_cells(
+    design: Design,
+    geom: BuiltinGeometry,
+    roll_angles: FloatArray,
+    cells_per_line: int,
+    pressure_component: PressureComponent,
+) -> _Cells:
     blank = _blank(design, pressure_component)
     k_idx, pair, xi, eta, dl = _cell_grid(geom, roll_angles, design.mesh_pitch, cells_per_line)
-    pos = (geom.mean_point[None, :] + xi[:, None] * geom.path_direction[None, :]
-           + eta[:, None] * geom.face_direction[None, :])
+    pos = (
+        geom.mean_point[None, :]
+        + xi[:, None] * geom.path_direction[None, :]
+        + eta[:, None] * geom.face_direction[None, :]
+    )
     n0 = np.broadcast_to(geom.nominal_normal, pos.shape)
     normal = _conjugate(n0, blank.relative_velocity(pos))
     turn = np.linalg.norm(np.cross(normal, geom.nominal_normal), axis=1)
-    _check_conjugacy_correction(math.asin(min(1.0, float(turn.max()))), geom.flank,
-                                "over the contact zone")
+    _check_conjugacy_correction(
+        math.asin(min(1.0, float(turn.max()))), geom.flank, "over the contact zone"
+    )
     side = 1.0 if geom.flank == "drive" else -1.0
     lever = side * np.sum(normal * np.cross(blank.z_p, pos - blank.origin_p), axis=1)
     if np.any(lever <= 0.0):
         raise SolverInputError(
             f"the {geom.flank} normal has the wrong sense about the pinion axis over part of the "
-            "contact zone: check frames.pinion.z, frames.gear.z and geometry.face_width")
+            "contact zone: check frames.pinion.z, frames.gear.z and geometry.face_width"
+        )
     ease = design.ease_off
-    gap = (ease.profile_crowning * (xi / (0.5 * geom.path_length)) ** 2
-           + ease.lead_crowning * (eta / (0.5 * geom.face_width)) ** 2)
+    gap = (
+        ease.profile_crowning * (xi / (0.5 * geom.path_length)) ** 2
+        + ease.lead_crowning * (eta / (0.5 * geom.face_width)) ** 2
+    )
     alpha = _pressure_angle(design, geom.flank)
     bounds = np.searchsorted(k_idx, np.arange(roll_angles.size + 1)).astype(np.int64)
     return _Cells(
-        roll_index=k_idx, pair=pair, position=pos, normal=normal, lever=lever, gap=gap,
-        stiffness=geom.stiffness_per_length * dl, length=dl,
-        curvature_radius=_curvature_radius(geom, xi, alpha), bounds=bounds,
+        roll_index=k_idx,
+        pair=pair,
+        position=pos,
+        normal=normal,
+        lever=lever,
+        gap=gap,
+        stiffness=geom.stiffness_per_length * dl,
+        length=dl,
+        curvature_radius=_curvature_radius(geom, xi, alpha),
+        bounds=bounds,
     )
 
 
@@ -737,20 +829,25 @@ ForceLaw = Callable[[FloatArray, FloatArray], FloatArray]
 def _force_law(law: ContactLaw, exponent: float, reference_approach: float) -> ForceLaw:
     """f(k, δ) for the chosen contact law (N, from N/m and m)."""
     if law == "linear":
+
         def linear(k: FloatArray, delta: FloatArray) -> FloatArray:
             out: FloatArray = k * np.maximum(delta, 0.0)
             return out
+
         return linear
 
     def hertz(k: FloatArray, delta: FloatArray) -> FloatArray:
-        out: FloatArray = (k * reference_approach
-                           * (np.maximum(delta, 0.0) / reference_approach) ** exponent)
+        out: FloatArray = (
+            k * reference_approach * (np.maximum(delta, 0.0) / reference_approach) ** exponent
+        )
         return out
+
     return hertz
 
 
-def _solve_roll(lever: FloatArray, gap: FloatArray, k: FloatArray, torque: float,
-                law: ForceLaw) -> float:
+def _solve_roll(
+    lever: FloatArray, gap: FloatArray, k: FloatArray, torque: float, law: ForceLaw
+) -> float:
     """θ ≥ 0 with Σ f(k, λ θ − g) λ = torque (torque > 0, lever λ > 0), rad."""
     theta0 = float(np.min(gap / lever))
 
@@ -765,8 +862,14 @@ def _solve_roll(lever: FloatArray, gap: FloatArray, k: FloatArray, torque: float
     return float(brentq(residual, theta0, hi, xtol=1e-300, rtol=SOLVE_RTOL, maxiter=200))
 
 
-def _load_case(cells: _Cells, design: Design, roll_angles: FloatArray, torque: float,
-               law: ForceLaw, flank: Flank) -> LtcaLoadCase:
+def _load_case(
+    cells: _Cells,
+    design: Design,
+    roll_angles: FloatArray,
+    torque: float,
+    law: ForceLaw,
+    flank: Flank,
+) -> LtcaLoadCase:
     side = 1.0 if flank == "drive" else -1.0
     n_roll = roll_angles.size
     to_gear = design.teeth.pinion / design.teeth.gear
@@ -783,19 +886,26 @@ def _load_case(cells: _Cells, design: Design, roll_angles: FloatArray, torque: f
     np.minimum.at(te0, (cells.roll_index[on], col), (cells.gap / cells.lever)[on])
     te0[np.isinf(te0)] = np.nan
     return LtcaLoadCase(
-        pinion_torque=side * torque, roll_angles=roll_angles, te_loaded=side * to_gear * theta,
-        pairs=pairs, te_unloaded=side * to_gear * te0,
+        pinion_torque=side * torque,
+        roll_angles=roll_angles,
+        te_loaded=side * to_gear * theta,
+        pairs=pairs,
+        te_unloaded=side * to_gear * te0,
         cells=ContactCells(
-            roll_index=cells.roll_index[on], pair=cells.pair[on],
+            roll_index=cells.roll_index[on],
+            pair=cells.pair[on],
             flank=np.full(int(on.sum()), DRIVE if flank == "drive" else COAST),
-            position=cells.position[on], normal=cells.normal[on], force=force[on],
+            position=cells.position[on],
+            normal=cells.normal[on],
+            force=force[on],
             area=_hertz_area(design, force[on], cells.length[on], cells.curvature_radius[on]),
         ),
     )
 
 
-def _hertz_area(design: Design, force: FloatArray, length: FloatArray,
-                radius: FloatArray) -> FloatArray:
+def _hertz_area(
+    design: Design, force: FloatArray, length: FloatArray, radius: FloatArray
+) -> FloatArray:
     """Cell area Δl · 2 b_H of the Hertz line-contact band, b_H = √(4 w R' / (π E*)), m²."""
     mat = design.material
     e_star = mat.youngs_modulus / (2.0 * (1.0 - mat.poisson_ratio**2))
@@ -808,16 +918,23 @@ def _hertz_area(design: Design, force: FloatArray, length: FloatArray,
 # Entry point
 
 
-def _check_options(pinion_torques: Sequence[float], n_roll: int, cells_per_line: int,
-                   contact_law: str, hertz_exponent: float, hertz_reference_approach: float,
-                   roll_phase: float) -> FloatArray:
+def _check_options(
+    pinion_torques: Sequence[float],
+    n_roll: int,
+    cells_per_line: int,
+    contact_law: str,
+    hertz_exponent: float,
+    hertz_reference_approach: float,
+    roll_phase: float,
+) -> FloatArray:
     torques = np.asarray(pinion_torques, dtype=np.float64).ravel()
     if torques.size == 0:
         raise SolverInputError("pinion_torques must hold at least one torque")
     if not np.all(np.isfinite(torques)) or np.any(torques <= 0.0):
         raise SolverInputError(
             f"pinion_torques must be finite and > 0 N·m (magnitudes; use flank='coast' for the "
-            f"coast side), got {torques.tolist()}")
+            f"coast side), got {torques.tolist()}"
+        )
     if np.unique(torques).size != torques.size:
         raise SolverInputError(f"pinion_torques must be distinct, got {torques.tolist()}")
     counts = (("n_roll", n_roll, MIN_ROLLS), ("cells_per_line", cells_per_line, 1))
@@ -829,7 +946,8 @@ def _check_options(pinion_torques: Sequence[float], n_roll: int, cells_per_line:
         raise SolverInputError(f"hertz_exponent must be in [1, 3], got {hertz_exponent!r}")
     if not (math.isfinite(hertz_reference_approach) and hertz_reference_approach > 0.0):
         raise SolverInputError(
-            f"hertz_reference_approach must be > 0 m, got {hertz_reference_approach!r}")
+            f"hertz_reference_approach must be > 0 m, got {hertz_reference_approach!r}"
+        )
     if not math.isfinite(roll_phase):
         raise SolverInputError(f"roll_phase must be finite, got {roll_phase!r}")
     return np.sort(torques)
@@ -895,25 +1013,42 @@ def generate_ltca(
         For invalid options (the message names the parameter) or an inconsistent geometry
         (the message names the design fields).
     """
-    torques = _check_options(pinion_torques, n_roll, cells_per_line, contact_law, hertz_exponent,
-                             hertz_reference_approach, roll_phase)
-    geom = ltca_geometry(design, flank=flank, mean_point=mean_point,
-                         pressure_component=pressure_component)
+    torques = _check_options(
+        pinion_torques,
+        n_roll,
+        cells_per_line,
+        contact_law,
+        hertz_exponent,
+        hertz_reference_approach,
+        roll_phase,
+    )
+    geom = ltca_geometry(
+        design, flank=flank, mean_point=mean_point, pressure_component=pressure_component
+    )
     roll_angles = roll_phase + design.mesh_pitch * np.arange(n_roll) / n_roll
     cells = _build_cells(design, geom, roll_angles, cells_per_line, pressure_component)
     law = _force_law(contact_law, hertz_exponent, hertz_reference_approach)
     cases = [_load_case(cells, design, roll_angles, float(t), law, flank) for t in torques]
     cases.sort(key=lambda lc: lc.pinion_torque)
-    law_text = (contact_law if contact_law == "linear"
-                else f"hertz gamma={hertz_exponent:g} delta_ref={hertz_reference_approach:g} m")
-    notes = (f"virtual helical plane-of-action model; {flank} flank; {law_text}; "
-             f"n_roll={n_roll}; cells_per_line={cells_per_line}; mean_point={mean_point}; "
-             f"pressure_component={pressure_component}")
+    law_text = (
+        contact_law
+        if contact_law == "linear"
+        else f"hertz gamma={hertz_exponent:g} delta_ref={hertz_reference_approach:g} m"
+    )
+    notes = (
+        f"virtual helical plane-of-action model; {flank} flank; {law_text}; "
+        f"n_roll={n_roll}; cells_per_line={cells_per_line}; mean_point={mean_point}; "
+        f"pressure_component={pressure_component}"
+    )
     return LtcaData(
-        teeth_pinion=design.teeth.pinion, teeth_gear=design.teeth.gear,
+        teeth_pinion=design.teeth.pinion,
+        teeth_gear=design.teeth.gear,
         load_cases=tuple(cases),
-        source=LtcaSource(tool=TOOL_NAME, version=TOOL_VERSION,
-                          notes=f"{notes}; {source_notes}" if source_notes else notes),
+        source=LtcaSource(
+            tool=TOOL_NAME,
+            version=TOOL_VERSION,
+            notes=f"{notes}; {source_notes}" if source_notes else notes,
+        ),
     )
 
 
@@ -944,10 +1079,14 @@ def load_case_summary(design: Design, load_case: LtcaLoadCase) -> LoadCaseSummar
     c = load_case.cells
     n_roll = load_case.n_roll
     flank: Literal["drive", "coast"] = "drive" if load_case.pinion_torque > 0 else "coast"
-    single = synthesize(LtcaData(design.teeth.pinion, design.teeth.gear, (load_case,)), design,
-                        model="single", options=SynthesisOptions(flank=flank))
+    single = synthesize(
+        LtcaData(design.teeth.pinion, design.teeth.gear, (load_case,)),
+        design,
+        model="single",
+        options=SynthesisOptions(flank=flank),
+    )
     stiffness = single.stiffness_secant[:, 0]
-    approach = single.te_loaded[:, 0] - single.te_unloaded[:, 0]      # e_L − e_0, m
+    approach = single.te_loaded[:, 0] - single.te_unloaded[:, 0]  # e_L − e_0, m
     pair_force = np.zeros((n_roll, load_case.pairs.size))
     np.add.at(pair_force, (c.roll_index, np.searchsorted(load_case.pairs, c.pair)), c.force)
     weighted = pair_force.sum(axis=1) ** 2 / np.sum(pair_force**2, axis=1)
@@ -955,8 +1094,10 @@ def load_case_summary(design: Design, load_case: LtcaLoadCase) -> LoadCaseSummar
     return LoadCaseSummary(
         pinion_torque=load_case.pinion_torque,
         pairs_in_contact=float(np.mean(np.sum(pair_force > 0.0, axis=1))),
-        contact_ratio=float(weighted.mean()), stiffness_mean=float(stiffness.mean()),
+        contact_ratio=float(weighted.mean()),
+        stiffness_mean=float(stiffness.mean()),
         stiffness_peak_to_peak=float(np.ptp(stiffness)),
         te_peak_to_peak=float(np.ptp(load_case.te_loaded)),
-        compression_mean=float(np.mean(approach)), pressure_max=float(np.max(pressure)),
+        compression_mean=float(np.mean(approach)),
+        pressure_max=float(np.max(pressure)),
     )

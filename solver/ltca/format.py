@@ -101,17 +101,41 @@ UNITS: Mapping[str, Mapping[str, float]] = {
 SI_UNITS: Mapping[str, str] = {q: next(iter(u)) for q, u in UNITS.items()}
 
 _CSV_WRITE_COLUMNS = (
-    "load_case", "pinion_torque", "roll_index", "roll_angle", "te_loaded", "pair", "te_unloaded",
-    "flank", "x", "y", "z", "nx", "ny", "nz", "force", "area",
+    "load_case",
+    "pinion_torque",
+    "roll_index",
+    "roll_angle",
+    "te_loaded",
+    "pair",
+    "te_unloaded",
+    "flank",
+    "x",
+    "y",
+    "z",
+    "nx",
+    "ny",
+    "nz",
+    "force",
+    "area",
 )
 _CSV_OPTIONAL = ("force", "pressure", "area")
 _CSV_REQUIRED = tuple(c for c in _CSV_WRITE_COLUMNS if c not in _CSV_OPTIONAL)
 _CSV_COLUMNS = (*_CSV_REQUIRED, *_CSV_OPTIONAL)
 #: Float columns and the quantity whose unit applies (None: dimensionless).
 _CSV_FLOATS: Mapping[str, str | None] = {
-    "pinion_torque": "torque", "roll_angle": "roll_angle", "te_loaded": "te", "te_unloaded": "te",
-    "x": "length", "y": "length", "z": "length", "nx": None, "ny": None, "nz": None,
-    "force": "force", "pressure": "pressure", "area": "area",
+    "pinion_torque": "torque",
+    "roll_angle": "roll_angle",
+    "te_loaded": "te",
+    "te_unloaded": "te",
+    "x": "length",
+    "y": "length",
+    "z": "length",
+    "nx": None,
+    "ny": None,
+    "nz": None,
+    "force": "force",
+    "pressure": "pressure",
+    "area": "area",
 }
 #: Integer columns and whether they must be non-negative.
 _CSV_INTS: Mapping[str, bool] = {"load_case": True, "roll_index": True, "pair": False}
@@ -119,16 +143,38 @@ _CSV_INTS: Mapping[str, bool] = {"load_case": True, "roll_index": True, "pair": 
 _CSV_CELL_COLUMNS = ("roll_index", "pair", "flank", "x", "y", "z", "nx", "ny", "nz", *_CSV_OPTIONAL)
 #: CSV column of each field of a load case, for locating a problem found in memory.
 _CSV_COLUMN_OF = {
-    "pinion_torque": "pinion_torque", "roll_angles": "roll_angle", "te_loaded": "te_loaded",
-    "te_unloaded": "te_unloaded", "pairs": "pair", "cells": "load_case",
-    "cells.roll_index": "roll_index", "cells.pair": "pair", "cells.flank": "flank",
-    "cells.position": "x", "cells.normal": "nx", "cells.force": "force",
-    "cells.pressure": "pressure", "cells.area": "area",
+    "pinion_torque": "pinion_torque",
+    "roll_angles": "roll_angle",
+    "te_loaded": "te_loaded",
+    "te_unloaded": "te_unloaded",
+    "pairs": "pair",
+    "cells": "load_case",
+    "cells.roll_index": "roll_index",
+    "cells.pair": "pair",
+    "cells.flank": "flank",
+    "cells.position": "x",
+    "cells.normal": "nx",
+    "cells.force": "force",
+    "cells.pressure": "pressure",
+    "cells.area": "area",
 }
-_CSV_META_KEYS = ("format", "teeth_pinion", "teeth_gear", "units", "source_tool",
-                  "source_version", "source_notes")
+_CSV_META_KEYS = (
+    "format",
+    "teeth_pinion",
+    "teeth_gear",
+    "units",
+    "source_tool",
+    "source_version",
+    "source_notes",
+)
 _JSON_TOP_KEYS = (
-    "format", "version", "teeth_pinion", "teeth_gear", "units", "source", "load_cases",
+    "format",
+    "version",
+    "teeth_pinion",
+    "teeth_gear",
+    "units",
+    "source",
+    "load_cases",
 )
 _JSON_CASE_KEYS = ("pinion_torque", "roll_angles", "te_loaded", "pairs", "te_unloaded", "cells")
 _JSON_CELL_KEYS = ("roll_index", "pair", "flank", "position", "normal")
@@ -224,8 +270,9 @@ def _header_issues(
         elif value is not None and expected is not None and value != expected:
             issues.append(_Issue(f"{name} is {value} but the design has {expected}", name))
     if not source.tool.strip():
-        issues.append(_Issue("no source tool: name the program that produced the data",
-                             "source.tool"))
+        issues.append(
+            _Issue("no source tool: name the program that produced the data", "source.tool")
+        )
     return issues
 
 
@@ -250,18 +297,32 @@ def _cell_issues(cells: ContactCells) -> list[_Issue]:
     """Checks of each cell on its own: finite values, unit normal, f ≥ 0, area ≥ 0, flank code."""
     pos, nrm, flank = cells.position, cells.normal, cells.flank
     length = np.linalg.norm(nrm, axis=1)
-    issues = _flag(~np.isfinite(pos).all(axis=1), "cells.position",
-                   lambda k: f"position {_vec(pos[k])} m is not finite")
-    issues += _flag(~np.isfinite(nrm).all(axis=1), "cells.normal",
-                    lambda k: f"normal {_vec(nrm[k])} is not finite")
-    issues += _flag(np.abs(length - 1.0) > NORMAL_TOLERANCE, "cells.normal", lambda k: (
-        f"normal {_vec(nrm[k])} has length {length[k]:.9g}; it must be a unit vector "
-        f"(| |n| - 1 | <= {NORMAL_TOLERANCE:g})"))
+    issues = _flag(
+        ~np.isfinite(pos).all(axis=1),
+        "cells.position",
+        lambda k: f"position {_vec(pos[k])} m is not finite",
+    )
+    issues += _flag(
+        ~np.isfinite(nrm).all(axis=1),
+        "cells.normal",
+        lambda k: f"normal {_vec(nrm[k])} is not finite",
+    )
+    issues += _flag(
+        np.abs(length - 1.0) > NORMAL_TOLERANCE,
+        "cells.normal",
+        lambda k: (
+            f"normal {_vec(nrm[k])} has length {length[k]:.9g}; it must be a unit vector "
+            f"(| |n| - 1 | <= {NORMAL_TOLERANCE:g})"
+        ),
+    )
     issues += _nonnegative_issues(cells.force, "cells.force", "force", "N")
     if cells.area is not None:
         issues += _nonnegative_issues(cells.area, "cells.area", "area", "m^2")
-    return issues + _flag(~np.isin(flank, (DRIVE, COAST)), "cells.flank", lambda k: (
-        f"flank code {flank[k]} is neither DRIVE ({DRIVE}) nor COAST ({COAST})"))
+    return issues + _flag(
+        ~np.isin(flank, (DRIVE, COAST)),
+        "cells.flank",
+        lambda k: f"flank code {flank[k]} is neither DRIVE ({DRIVE}) nor COAST ({COAST})",
+    )
 
 
 def _finite_issues(values: FloatArray, field: str, name: str) -> list[_Issue]:
@@ -269,8 +330,9 @@ def _finite_issues(values: FloatArray, field: str, name: str) -> list[_Issue]:
 
 
 def _nonnegative_issues(values: FloatArray, field: str, name: str, unit: str) -> list[_Issue]:
-    return _finite_issues(values, field, name) + _flag(values < 0.0, field, lambda k: (
-        f"{name} {values[k]:.9g} {unit} is negative; it must be >= 0"))
+    return _finite_issues(values, field, name) + _flag(
+        values < 0.0, field, lambda k: f"{name} {values[k]:.9g} {unit} is negative; it must be >= 0"
+    )
 
 
 def _grid_issues(angles: FloatArray, pitch: float) -> list[_Issue]:
@@ -302,34 +364,53 @@ def _grid_hint(angles: FloatArray, pitch: float) -> str:
     per_cycle = pitch / step
     m = round(per_cycle)
     if m == 0 or abs(per_cycle - m) > ROLL_GRID_RTOL * per_cycle:
-        return (f"; the step {step:.6g} rad does not divide the mesh cycle (wrong teeth_pinion, "
-                "or angles not in the declared unit?)")
+        return (
+            f"; the step {step:.6g} rad does not divide the mesh cycle (wrong teeth_pinion, "
+            "or angles not in the declared unit?)"
+        )
     if m == n - 1:
         return "; the grid includes the endpoint φ_0 + Δφ, which must be left out"
     if m > n:
-        return (f"; the step implies {m} roll angles per mesh cycle but {n} are given "
-                "(missing roll angles?)")
+        return (
+            f"; the step implies {m} roll angles per mesh cycle but {n} are given "
+            "(missing roll angles?)"
+        )
     return f"; the step implies {m} roll angles per mesh cycle, so the grid spans {n / m:g} cycles"
 
 
 def _index_issues(lc: LtcaLoadCase) -> list[_Issue]:
     """Pairs strictly ascending; cells refer to existing roll angles and to listed pairs."""
     pairs, ri, pair = lc.pairs, lc.cells.roll_index, lc.cells.pair
-    issues = _flag(np.concatenate([[False], np.diff(pairs) <= 0]), "pairs", lambda j: (
-        f"pairs must be strictly ascending: {pairs[j]} follows {pairs[j - 1]}"))
-    issues += _flag((ri < 0) | (ri >= lc.n_roll), "cells.roll_index", lambda k: (
-        f"roll_index {ri[k]} is outside 0..{lc.n_roll - 1}"))
-    return issues + _flag(~np.isin(pair, pairs), "cells.pair", lambda k: (
-        f"pair {pair[k]} is not listed in pairs {pairs.tolist()}"))
+    issues = _flag(
+        np.concatenate([[False], np.diff(pairs) <= 0]),
+        "pairs",
+        lambda j: f"pairs must be strictly ascending: {pairs[j]} follows {pairs[j - 1]}",
+    )
+    issues += _flag(
+        (ri < 0) | (ri >= lc.n_roll),
+        "cells.roll_index",
+        lambda k: f"roll_index {ri[k]} is outside 0..{lc.n_roll - 1}",
+    )
+    return issues + _flag(
+        ~np.isin(pair, pairs),
+        "cells.pair",
+        lambda k: f"pair {pair[k]} is not listed in pairs {pairs.tolist()}",
+    )
 
 
 def _coverage_issues(lc: LtcaLoadCase) -> list[_Issue]:
     """Every roll angle and every listed pair has contact cells."""
     count = np.bincount(lc.cells.roll_index, minlength=lc.n_roll)
-    issues = _flag(count == 0, "roll_angles", lambda k: (
-        f"missing roll angles: roll_index {k} has no contact cells"))
-    return issues + _flag(~np.isin(lc.pairs, lc.cells.pair), "pairs", lambda j: (
-        f"pair {lc.pairs[j]} has no contact cells; list only pairs in contact"))
+    issues = _flag(
+        count == 0,
+        "roll_angles",
+        lambda k: f"missing roll angles: roll_index {k} has no contact cells",
+    )
+    return issues + _flag(
+        ~np.isin(lc.pairs, lc.cells.pair),
+        "pairs",
+        lambda j: f"pair {lc.pairs[j]} has no contact cells; list only pairs in contact",
+    )
 
 
 def _te_unloaded_issues(lc: LtcaLoadCase) -> list[_Issue]:
@@ -342,8 +423,9 @@ def _te_unloaded_issues(lc: LtcaLoadCase) -> list[_Issue]:
         p, v = lc.pairs[j], te[k, j]
         message = (
             f"te_unloaded of pair {p} at roll_index {k} is {v!r}; it must be finite because the "
-            "pair has contact cells there" if has[k, j] else
-            f"pair {p} has no contact cells at roll_index {k}, so its te_unloaded must be NaN "
+            "pair has contact cells there"
+            if has[k, j]
+            else f"pair {p} has no contact cells at roll_index {k}, so its te_unloaded must be NaN "
             f"(null in JSON, no row in CSV), got {v!r}"
         )
         issues.append(_Issue(message, "te_unloaded", index=(k, j)))
@@ -353,8 +435,11 @@ def _te_unloaded_issues(lc: LtcaLoadCase) -> list[_Issue]:
 def _roll_load_issues(lc: LtcaLoadCase) -> list[_Issue]:
     total = np.bincount(lc.cells.roll_index, weights=lc.cells.force, minlength=lc.n_roll)
     count = np.bincount(lc.cells.roll_index, minlength=lc.n_roll)
-    return _flag((total <= 0.0) & (count > 0), "roll_angles", lambda k: (
-        f"all contact forces at roll_index {k} are zero; a loaded mesh needs Σ f > 0"))
+    return _flag(
+        (total <= 0.0) & (count > 0),
+        "roll_angles",
+        lambda k: f"all contact forces at roll_index {k} are zero; a loaded mesh needs Σ f > 0",
+    )
 
 
 def _direction_issues(cells: ContactCells, design: Design) -> list[_Issue]:
@@ -405,22 +490,38 @@ def _torque_issues(cases: Sequence[tuple[int, float]]) -> list[_Issue]:
     seen: list[tuple[int, float]] = []
     for i, t in cases:
         if not math.isfinite(t) or t == 0.0:
-            issues.append(_Issue("pinion torque must be finite and non-zero (> 0 drive, < 0 "
-                                 f"coast), got {t!r}", "pinion_torque", i))
+            issues.append(
+                _Issue(
+                    f"pinion torque must be finite and non-zero (> 0 drive, < 0 coast), got {t!r}",
+                    "pinion_torque",
+                    i,
+                )
+            )
             continue
         dup = [j for j, s in seen if abs(s - t) <= TORQUE_RTOL * max(1.0, abs(t))]
         if dup:
-            issues.append(_Issue(f"duplicate load case: pinion torque {t:.9g} N·m is also that of "
-                                 f"load case {dup[0]}", "pinion_torque", i))
+            issues.append(
+                _Issue(
+                    f"duplicate load case: pinion torque {t:.9g} N·m is also that of "
+                    f"load case {dup[0]}",
+                    "pinion_torque",
+                    i,
+                )
+            )
         seen.append((i, t))
     return issues
 
 
 def _order_issues(torques: Sequence[float]) -> list[_Issue]:
     return [
-        _Issue(f"load cases must be sorted by ascending pinion torque: {t:.9g} N·m follows "
-               f"{s:.9g} N·m", "pinion_torque", i)
-        for i, (s, t) in enumerate(itertools.pairwise(torques), start=1) if t < s
+        _Issue(
+            f"load cases must be sorted by ascending pinion torque: {t:.9g} N·m follows "
+            f"{s:.9g} N·m",
+            "pinion_torque",
+            i,
+        )
+        for i, (s, t) in enumerate(itertools.pairwise(torques), start=1)
+        if t < s
     ]
 
 
@@ -470,16 +571,21 @@ def _format_problem(name: object, version: object) -> str | None:
     if name != FORMAT_NAME:
         return f"format is {name!r}, expected {FORMAT_NAME!r}"
     if isinstance(version, bool) or version != FORMAT_VERSION:
-        return (f"unsupported format version {version!r}; this reader supports "
-                f"{FORMAT_NAME} {FORMAT_VERSION}")
+        return (
+            f"unsupported format version {version!r}; this reader supports "
+            f"{FORMAT_NAME} {FORMAT_VERSION}"
+        )
     return None
 
 
 def _unit_factors(units: Mapping[str, str]) -> tuple[dict[str, float], list[tuple[str, str]]]:
     """The SI factor of each quantity (1 where invalid) and the (quantity, message) problems."""
     factors = dict.fromkeys(UNITS, 1.0)
-    problems = [(q, f"unknown quantity {q!r}; the quantities are {', '.join(UNITS)}")
-                for q in units if q not in UNITS]
+    problems = [
+        (q, f"unknown quantity {q!r}; the quantities are {', '.join(UNITS)}")
+        for q in units
+        if q not in UNITS
+    ]
     for q, accepted in UNITS.items():
         unit = units.get(q)
         if unit is None:
@@ -498,15 +604,25 @@ def _assemble_cells(raw: _RawCells) -> tuple[ContactCells, BoolArray, list[_Issu
     ok, pa = raw.parsed, p * a
     clash = np.abs(f - pa) > FORCE_RTOL * np.maximum(np.abs(f), np.abs(pa))
     checks: list[tuple[BoolArray, str, Callable[[int], str]]] = [
-        (has_p & (p < 0.0), "cells.pressure",
-         lambda k: f"pressure {p[k]:.9g} Pa is negative; it must be >= 0"),
-        (has_p & ~has_a, "cells.pressure",
-         lambda k: "pressure given without area; give area too (force = pressure × area)"),
-        (~has_f & ~has_p, "cells.force",
-         lambda k: "no force: give force, or pressure and area"),
-        (has_f & has_p & has_a & clash, "cells.force", lambda k: (
-            f"force {f[k]:.9g} N disagrees with pressure × area = {pa[k]:.9g} N (relative "
-            f"tolerance {FORCE_RTOL:g})")),
+        (
+            has_p & (p < 0.0),
+            "cells.pressure",
+            lambda k: f"pressure {p[k]:.9g} Pa is negative; it must be >= 0",
+        ),
+        (
+            has_p & ~has_a,
+            "cells.pressure",
+            lambda k: "pressure given without area; give area too (force = pressure × area)",
+        ),
+        (~has_f & ~has_p, "cells.force", lambda k: "no force: give force, or pressure and area"),
+        (
+            has_f & has_p & has_a & clash,
+            "cells.force",
+            lambda k: (
+                f"force {f[k]:.9g} N disagrees with pressure × area = {pa[k]:.9g} N (relative "
+                f"tolerance {FORCE_RTOL:g})"
+            ),
+        ),
     ]
     issues = [x for mask, field, describe in checks for x in _flag(ok & mask, field, describe)]
     for mask, _, _ in checks:
@@ -514,12 +630,17 @@ def _assemble_cells(raw: _RawCells) -> tuple[ContactCells, BoolArray, list[_Issu
     area: FloatArray | None = a if has_a.any() else None
     if has_a[ok].any() and not has_a[ok].all():
         area = None
-        issues.append(_Issue(
-            f"area given for {int(has_a[ok].sum())} of {int(ok.sum())} cells; give it for every "
-            "cell of the load case or for none", "cells.area",
-            index=(int(np.flatnonzero(ok & ~has_a)[0]),)))
-    cells = ContactCells(raw.roll_index, raw.pair, raw.flank, raw.position, raw.normal,
-                         np.where(has_f, f, pa), area)
+        issues.append(
+            _Issue(
+                f"area given for {int(has_a[ok].sum())} of {int(ok.sum())} cells; give it for "
+                "every cell of the load case or for none",
+                "cells.area",
+                index=(int(np.flatnonzero(ok & ~has_a)[0]),),
+            )
+        )
+    cells = ContactCells(
+        raw.roll_index, raw.pair, raw.flank, raw.position, raw.normal, np.where(has_f, f, pa), area
+    )
     return cells, ok, issues
 
 
@@ -530,15 +651,24 @@ def _check_case(
     if raw.cells is None:
         return None, []
     cells, ok, issues = _assemble_cells(raw.cells)
-    if (trusted and raw.clean and not issues and raw.torque is not None
-            and raw.roll_angles is not None and raw.te_loaded is not None
-            and raw.pairs is not None and raw.te_unloaded is not None):
-        lc = LtcaLoadCase(raw.torque, raw.roll_angles, raw.te_loaded, raw.pairs,
-                          raw.te_unloaded, cells)
+    if (
+        trusted
+        and raw.clean
+        and not issues
+        and raw.torque is not None
+        and raw.roll_angles is not None
+        and raw.te_loaded is not None
+        and raw.pairs is not None
+        and raw.te_unloaded is not None
+    ):
+        lc = LtcaLoadCase(
+            raw.torque, raw.roll_angles, raw.te_loaded, raw.pairs, raw.te_unloaded, cells
+        )
         return lc, _load_case_issues(lc, pitch, design)
     where = np.flatnonzero(ok)
-    return None, issues + [replace(x, index=(int(where[x.index[0]]),))
-                           for x in _cell_issues(cells.select(ok))]
+    return None, issues + [
+        replace(x, index=(int(where[x.index[0]]),)) for x in _cell_issues(cells.select(ok))
+    ]
 
 
 def _check_raw(
@@ -649,19 +779,33 @@ def dumps_csv(data: LtcaData) -> str:
     """
     _raise_invalid(data)
     src = data.source
-    bad = [Problem(f"source.{name}", f"{text!r} cannot be written as a CSV metadata line: it must "
-                   "be one line without leading or trailing whitespace")
-           for name, text in (("tool", src.tool), ("version", src.version))
-           if "\n" in text or text != text.strip()]
+    bad = [
+        Problem(
+            f"source.{name}",
+            f"{text!r} cannot be written as a CSV metadata line: it must "
+            "be one line without leading or trailing whitespace",
+        )
+        for name, text in (("tool", src.tool), ("version", src.version))
+        if "\n" in text or text != text.strip()
+    ]
     if any(line != line.strip() for line in src.notes.split("\n")):
-        bad.append(Problem("source.notes", "to be written as CSV metadata lines, no line of the "
-                           "notes may have leading or trailing whitespace"))
+        bad.append(
+            Problem(
+                "source.notes",
+                "to be written as CSV metadata lines, no line of the "
+                "notes may have leading or trailing whitespace",
+            )
+        )
     if bad:
         raise LtcaFormatError(bad)
-    meta = [("format", f"{FORMAT_NAME} {FORMAT_VERSION}"), ("teeth_pinion", str(data.teeth_pinion)),
-            ("teeth_gear", str(data.teeth_gear)),
-            ("units", ", ".join(f"{q}={u}" for q, u in SI_UNITS.items())),
-            ("source_tool", src.tool), ("source_version", src.version)]
+    meta = [
+        ("format", f"{FORMAT_NAME} {FORMAT_VERSION}"),
+        ("teeth_pinion", str(data.teeth_pinion)),
+        ("teeth_gear", str(data.teeth_gear)),
+        ("units", ", ".join(f"{q}={u}" for q, u in SI_UNITS.items())),
+        ("source_tool", src.tool),
+        ("source_version", src.version),
+    ]
     meta += [("source_notes", line) for line in src.notes.split("\n") if src.notes]
     out = io.StringIO()
     out.writelines(f"# {key}: {value}".rstrip() + "\n" for key, value in meta)
@@ -677,13 +821,32 @@ def _csv_rows(i: int, lc: LtcaLoadCase) -> Iterator[list[str]]:
     te0 = lc.te_unloaded[ri, np.searchsorted(lc.pairs, c.pair)]
     area: list[float | None] = [None] * len(c) if c.area is None else c.area.tolist()
     for k, roll, tel, pair, t0, flank, pos, nrm, f, a in zip(
-        ri.tolist(), lc.roll_angles[ri].tolist(), lc.te_loaded[ri].tolist(), c.pair.tolist(),
-        te0.tolist(), c.flank.tolist(), c.position.tolist(), c.normal.tolist(), c.force.tolist(),
-        area, strict=True,
+        ri.tolist(),
+        lc.roll_angles[ri].tolist(),
+        lc.te_loaded[ri].tolist(),
+        c.pair.tolist(),
+        te0.tolist(),
+        c.flank.tolist(),
+        c.position.tolist(),
+        c.normal.tolist(),
+        c.force.tolist(),
+        area,
+        strict=True,
     ):
-        yield [str(i), repr(lc.pinion_torque), str(k), repr(roll), repr(tel), str(pair), repr(t0),
-               FLANKS[flank], *map(repr, pos), *map(repr, nrm), repr(f),
-               "" if a is None else repr(a)]
+        yield [
+            str(i),
+            repr(lc.pinion_torque),
+            str(k),
+            repr(roll),
+            repr(tel),
+            str(pair),
+            repr(t0),
+            FLANKS[flank],
+            *map(repr, pos),
+            *map(repr, nrm),
+            repr(f),
+            "" if a is None else repr(a),
+        ]
 
 
 def loads_csv(text: str, design: Design | None = None) -> LtcaData:
@@ -715,8 +878,14 @@ def loads_csv(text: str, design: Design | None = None) -> LtcaData:
     header, format_ok = _csv_header(meta, found)
     columns = None
     if header_at is None:
-        found.append(_At(len(lines), "load_case", "no header row: expected a line naming the "
-                         f"columns, e.g. {','.join(_CSV_WRITE_COLUMNS)}"))
+        found.append(
+            _At(
+                len(lines),
+                "load_case",
+                "no header row: expected a line naming the "
+                f"columns, e.g. {','.join(_CSV_WRITE_COLUMNS)}",
+            )
+        )
     else:
         columns = _csv_columns(lines[header_at], header_at + 1, found)
     if not format_ok or header_at is None or columns is None:
@@ -732,8 +901,10 @@ def loads_csv(text: str, design: Design | None = None) -> LtcaData:
 
 
 def _csv_problems(found: Sequence[_At]) -> list[Problem]:
-    return [Problem(f"row {at.row}, column {at.column}", at.message)
-            for at in sorted(found, key=lambda at: at.row)]
+    return [
+        Problem(f"row {at.row}, column {at.column}", at.message)
+        for at in sorted(found, key=lambda at: at.row)
+    ]
 
 
 def _csv_metadata(lines: Sequence[str], found: list[_At]) -> tuple[_Meta, int | None]:
@@ -747,8 +918,14 @@ def _csv_metadata(lines: Sequence[str], found: list[_At]) -> tuple[_Meta, int | 
         key, sep, value = line[1:].partition(":")
         key = key.strip()
         if not sep or key not in _CSV_META_KEYS:
-            found.append(_At(at + 1, key or "#", f"unknown metadata line {line!r}; metadata lines "
-                             f"read '# key: value' with key one of {', '.join(_CSV_META_KEYS)}"))
+            found.append(
+                _At(
+                    at + 1,
+                    key or "#",
+                    f"unknown metadata line {line!r}; metadata lines "
+                    f"read '# key: value' with key one of {', '.join(_CSV_META_KEYS)}",
+                )
+            )
         elif key in meta and key != "source_notes":
             first = meta[key][0][0]
             found.append(_At(at + 1, key, f"duplicate metadata line (first in row {first})"))
@@ -766,15 +943,20 @@ def _csv_header(meta: _Meta, found: list[_At]) -> tuple[_Header, bool]:
     problem = _format_problem(name, int(version) if _INT_RE.fullmatch(version) else version)
     if "format" not in meta or not version:
         got = f", got {value!r}" if value else ""
-        problem = (f"expected the metadata line '# format: {FORMAT_NAME} {FORMAT_VERSION}'{got}: "
-                   f"is this a {FORMAT_NAME} file?")
+        problem = (
+            f"expected the metadata line '# format: {FORMAT_NAME} {FORMAT_VERSION}'{got}: "
+            f"is this a {FORMAT_NAME} file?"
+        )
     if problem is not None:
         found.append(_At(row, "format", problem))
     teeth = [_csv_meta_int(meta, key, found) for key in ("teeth_pinion", "teeth_gear")]
     factors = _csv_units(meta, found)
     text = {key: [v for _, v in meta.get(key, [])] for key in _CSV_META_KEYS}
-    source = LtcaSource("".join(text["source_tool"]), "".join(text["source_version"]),
-                        "\n".join(text["source_notes"]))
+    source = LtcaSource(
+        "".join(text["source_tool"]),
+        "".join(text["source_version"]),
+        "\n".join(text["source_notes"]),
+    )
     return _Header(teeth[0], teeth[1], factors, source, ok=len(found) == count), problem is None
 
 
@@ -800,8 +982,14 @@ def _csv_units(meta: _Meta, found: list[_At]) -> dict[str, float]:
     for item in value.split(","):
         quantity, sep, unit = (part.strip() for part in item.partition("="))
         if not sep or quantity in units:
-            found.append(_At(row, "units", "units read 'quantity=unit, ...' with each quantity "
-                             f"once, got {item.strip()!r}"))
+            found.append(
+                _At(
+                    row,
+                    "units",
+                    "units read 'quantity=unit, ...' with each quantity "
+                    f"once, got {item.strip()!r}",
+                )
+            )
         units[quantity] = unit
     factors, problems = _unit_factors(units)
     found += [_At(row, "units", message) for _, message in problems]
@@ -820,19 +1008,26 @@ def _csv_columns(line: str, row: int, found: list[_At]) -> list[str] | None:
     names = _csv_fields(line)
     for k, name in enumerate(names):
         if name not in _CSV_COLUMNS:
-            found.append(_At(row, name, f"unknown column {name!r}; the columns are "
-                             f"{', '.join(_CSV_COLUMNS)}"))
+            found.append(
+                _At(
+                    row, name, f"unknown column {name!r}; the columns are {', '.join(_CSV_COLUMNS)}"
+                )
+            )
         elif name in names[:k]:
             found.append(_At(row, name, "duplicate column"))
-    found += [_At(row, name, "missing required column") for name in _CSV_REQUIRED
-              if name not in names]
+    found += [
+        _At(row, name, "missing required column") for name in _CSV_REQUIRED if name not in names
+    ]
     if "force" not in names and not {"pressure", "area"} <= set(names):
         found.append(_At(row, "force", "no force column: give force, or pressure and area"))
     return names if len(found) == count else None
 
 
 def _csv_table(
-    lines: Sequence[str], header_at: int, columns: Sequence[str], factors: Mapping[str, float],
+    lines: Sequence[str],
+    header_at: int,
+    columns: Sequence[str],
+    factors: Mapping[str, float],
     found: list[_At],
 ) -> _Table:
     """Parse every data row, column by column, reporting each bad value."""
@@ -847,8 +1042,13 @@ def _csv_table(
         if values is None:
             found.append(_At(at + 1, columns[0], "metadata lines must come before the header row"))
         elif len(values) != len(columns):
-            found.append(_At(at + 1, columns[min(len(values), len(columns) - 1)],
-                             f"the row has {len(values)} fields, the header has {len(columns)}"))
+            found.append(
+                _At(
+                    at + 1,
+                    columns[min(len(values), len(columns) - 1)],
+                    f"the row has {len(values)} fields, the header has {len(columns)}",
+                )
+            )
             values = None
         fields.append(values)
     position = {name: k for k, name in enumerate(columns)}
@@ -857,12 +1057,18 @@ def _csv_table(
         k = position.get(name)
         strings = [""] * len(fields) if k is None else [None if f is None else f[k] for f in fields]
         parsed[name] = _csv_column(name, strings, rows, factors, found)
-    return _Table(np.array(rows, dtype=np.int64), {k: v for k, (v, _) in parsed.items()},
-                  {k: ok for k, (_, ok) in parsed.items()})
+    return _Table(
+        np.array(rows, dtype=np.int64),
+        {k: v for k, (v, _) in parsed.items()},
+        {k: ok for k, (_, ok) in parsed.items()},
+    )
 
 
 def _csv_column(
-    name: str, strings: Sequence[str | None], rows: Sequence[int], factors: Mapping[str, float],
+    name: str,
+    strings: Sequence[str | None],
+    rows: Sequence[int],
+    factors: Mapping[str, float],
     found: list[_At],
 ) -> tuple[FloatArray, BoolArray]:
     """One column as floats (NaN where empty or bad) and where it parsed (None: unusable row)."""
@@ -897,8 +1103,9 @@ def _csv_fast_column(name: str, strings: Sequence[str | None]) -> FloatArray | N
     if not pattern.fullmatch("\n".join(texts)):
         return None
     values = np.array([float(t) for t in texts])
-    if name in _CSV_INTS and ((np.abs(values) >= _INT_LIMIT).any()
-                              or (_CSV_INTS[name] and (values < 0).any())):
+    if name in _CSV_INTS and (
+        (np.abs(values) >= _INT_LIMIT).any() or (_CSV_INTS[name] and (values < 0).any())
+    ):
         return None
     return values if np.isfinite(values).all() else None
 
@@ -934,8 +1141,9 @@ def _parse_int(text: str, nonnegative: bool) -> tuple[int, str | None]:
     return int(text), None
 
 
-def _csv_cases(table: _Table, header_row: int, found: list[_At]) -> tuple[list[_RawCase],
-                                                                           list[_CsvIndex]]:
+def _csv_cases(
+    table: _Table, header_row: int, found: list[_At]
+) -> tuple[list[_RawCase], list[_CsvIndex]]:
     """Group the rows into load cases by their load_case value, which must run 0..m-1."""
     if table.rows.size == 0:
         found.append(_At(header_row + 1, "load_case", "no data rows: the file has no cells"))
@@ -943,8 +1151,15 @@ def _csv_cases(table: _Table, header_row: int, found: list[_At]) -> tuple[list[_
     known = table.ok["load_case"]
     ids = np.where(known, table.values["load_case"], -1).astype(np.int64)
     m = int(ids.max()) + 1
-    found += [_At(int(table.rows[0]), "load_case", f"load case {i} has no cells (load_case values "
-                  f"must run 0..{m - 1} without gaps)") for i in range(m) if not (ids == i).any()]
+    found += [
+        _At(
+            int(table.rows[0]),
+            "load_case",
+            f"load case {i} has no cells (load_case values must run 0..{m - 1} without gaps)",
+        )
+        for i in range(m)
+        if not (ids == i).any()
+    ]
     cases, index = [], []
     for i in range(m):
         case, ix = _csv_case(table, np.flatnonzero(ids == i), i, found)
@@ -974,13 +1189,23 @@ def _csv_case(table: _Table, sel: IntArray, i: int, found: list[_At]) -> tuple[_
     n_roll = int(ri.max()) + 1
     missing = [str(k) for k in range(n_roll) if not (ri == k).any()]
     if missing:
-        found.append(_At(int(rows[0]), "roll_index", f"missing roll angles: roll_index "
-                         f"{', '.join(missing)} absent in load case {i}"))
+        found.append(
+            _At(
+                int(rows[0]),
+                "roll_index",
+                f"missing roll angles: roll_index {', '.join(missing)} absent in load case {i}",
+            )
+        )
     cells = _RawCells(
-        ri, pair, _as_int(col["flank"]),
+        ri,
+        pair,
+        _as_int(col["flank"]),
         np.stack([col["x"], col["y"], col["z"]], axis=1),
-        np.stack([col["nx"], col["ny"], col["nz"]], axis=1), col["force"], col["pressure"],
-        col["area"], np.logical_and.reduce([ok[name] for name in _CSV_CELL_COLUMNS]),
+        np.stack([col["nx"], col["ny"], col["nz"]], axis=1),
+        col["force"],
+        col["pressure"],
+        col["area"],
+        np.logical_and.reduce([ok[name] for name in _CSV_CELL_COLUMNS]),
     )
     if len(found) > count or not all(mask.all() for mask in ok.values()):
         return _RawCase(cells=cells), index
@@ -988,29 +1213,48 @@ def _csv_case(table: _Table, sel: IntArray, i: int, found: list[_At]) -> tuple[_
     for (k, p), v in te0.items():
         te_unloaded[k, np.searchsorted(pairs, p)] = v
     per_roll = [(angles[(k,)], te_loaded[(k,)]) for k in range(n_roll)]
-    return _RawCase(torque[()], np.array([a for a, _ in per_roll]),
-                    np.array([t for _, t in per_roll]), pairs, te_unloaded, cells, True), index
+    return _RawCase(
+        torque[()],
+        np.array([a for a, _ in per_roll]),
+        np.array([t for _, t in per_roll]),
+        pairs,
+        te_unloaded,
+        cells,
+        True,
+    ), index
 
 
 def _csv_agreed(
-    rows: IntArray, keys: IntArray, col: Mapping[str, FloatArray], ok: Mapping[str, BoolArray],
-    name: str, where: str, found: list[_At],
+    rows: IntArray,
+    keys: IntArray,
+    col: Mapping[str, FloatArray],
+    ok: Mapping[str, BoolArray],
+    name: str,
+    where: str,
+    found: list[_At],
 ) -> dict[tuple[int, ...], float]:
     """Column ``name``'s value per key (roll_index[, pair]), from its first row; reports the rows
     that disagree."""
     key_names = ("roll_index", "pair")[: keys.shape[1]]
     usable = np.logical_and.reduce([ok[name], *(ok[k] for k in key_names)])
     first: dict[tuple[int, ...], tuple[float, int]] = {}
-    for key, value, good, row in zip(map(tuple, keys.tolist()), col[name].tolist(),
-                                     usable.tolist(), rows.tolist(), strict=True):
+    for key, value, good, row in zip(
+        map(tuple, keys.tolist()), col[name].tolist(), usable.tolist(), rows.tolist(), strict=True
+    ):
         if not good:
             continue
         if key not in first:
             first[key] = (value, row)
         elif value != first[key][0]:
             what = "".join(f"{k} {v}, " for k, v in zip(key_names, key, strict=True))
-            found.append(_At(row, name, f"{name} {value!r} differs from {first[key][0]!r} given in "
-                             f"row {first[key][1]} for {what}{where}"))
+            found.append(
+                _At(
+                    row,
+                    name,
+                    f"{name} {value!r} differs from {first[key][0]!r} given in "
+                    f"row {first[key][1]} for {what}{where}",
+                )
+            )
     return {key: value for key, (value, _) in first.items()}
 
 
@@ -1058,8 +1302,11 @@ def dumps_json(data: LtcaData) -> str:
     _raise_invalid(data)
     src = data.source
     doc = {
-        "format": FORMAT_NAME, "version": FORMAT_VERSION, "teeth_pinion": data.teeth_pinion,
-        "teeth_gear": data.teeth_gear, "units": dict(SI_UNITS),
+        "format": FORMAT_NAME,
+        "version": FORMAT_VERSION,
+        "teeth_pinion": data.teeth_pinion,
+        "teeth_gear": data.teeth_gear,
+        "units": dict(SI_UNITS),
         "source": {"tool": src.tool, "version": src.version, "notes": src.notes},
         "load_cases": [_json_case_doc(lc) for lc in data.load_cases],
     }
@@ -1069,17 +1316,23 @@ def dumps_json(data: LtcaData) -> str:
 def _json_case_doc(lc: LtcaLoadCase) -> dict[str, object]:
     c = lc.cells
     cells: dict[str, object] = {
-        "roll_index": c.roll_index.tolist(), "pair": c.pair.tolist(),
-        "flank": [FLANKS[f] for f in c.flank.tolist()], "position": c.position.tolist(),
-        "normal": c.normal.tolist(), "force": c.force.tolist(),
+        "roll_index": c.roll_index.tolist(),
+        "pair": c.pair.tolist(),
+        "flank": [FLANKS[f] for f in c.flank.tolist()],
+        "position": c.position.tolist(),
+        "normal": c.normal.tolist(),
+        "force": c.force.tolist(),
     }
     if c.area is not None:
         cells["area"] = c.area.tolist()
     return {
-        "pinion_torque": lc.pinion_torque, "roll_angles": lc.roll_angles.tolist(),
-        "te_loaded": lc.te_loaded.tolist(), "pairs": lc.pairs.tolist(),
-        "te_unloaded": [[None if math.isnan(v) else v for v in row]
-                        for row in lc.te_unloaded.tolist()],
+        "pinion_torque": lc.pinion_torque,
+        "roll_angles": lc.roll_angles.tolist(),
+        "te_loaded": lc.te_loaded.tolist(),
+        "pairs": lc.pairs.tolist(),
+        "te_unloaded": [
+            [None if math.isnan(v) else v for v in row] for row in lc.te_unloaded.tolist()
+        ],
         "cells": cells,
     }
 
@@ -1136,8 +1389,9 @@ class _JsonReader:
             self.flag(_join(field, key), f"duplicate key {key!r}")
         return value
 
-    def keys(self, value: object, field: str, required: Sequence[str],
-             optional: Sequence[str] = ()) -> Mapping[str, Any] | None:
+    def keys(
+        self, value: object, field: str, required: Sequence[str], optional: Sequence[str] = ()
+    ) -> Mapping[str, Any] | None:
         """``value`` as an object; unknown and missing keys are reported."""
         obj = self.mapping(value, field)
         if obj is None:
@@ -1161,8 +1415,9 @@ class _JsonReader:
         except OverflowError:
             number = math.inf
         if not math.isfinite(number):
-            self.flag(field, f"{_brief(value)} is not finite (NaN and infinity are not allowed)",
-                      *index)
+            self.flag(
+                field, f"{_brief(value)} is not finite (NaN and infinity are not allowed)", *index
+            )
             return math.nan
         return number * factor
 
@@ -1194,39 +1449,50 @@ class _JsonReader:
         ok[[x.index[0] for x in self.issues[count:]]] = False
         return out, ok
 
-    def floats(self, value: object, field: str, factor: float,
-               nullable: bool = False) -> tuple[FloatArray, BoolArray] | None:
+    def floats(
+        self, value: object, field: str, factor: float, nullable: bool = False
+    ) -> tuple[FloatArray, BoolArray] | None:
         """Numbers (``null`` → NaN where ``nullable``) times ``factor``."""
+
         def parse(item: object, k: int) -> float:
             return math.nan if item is None and nullable else self.number(item, field, factor, k)
+
         return self.array(value, field, parse)
 
-    def vectors(self, value: object, field: str,
-                factor: float) -> tuple[FloatArray, BoolArray] | None:
+    def vectors(
+        self, value: object, field: str, factor: float
+    ) -> tuple[FloatArray, BoolArray] | None:
         """[x, y, z] triples times ``factor``, shape (n, 3)."""
+
         def parse(item: object, k: int) -> list[float]:
             if isinstance(item, list) and len(item) == 3:
                 return [self.number(x, field, factor, k, c) for c, x in enumerate(item)]
             self.flag(field, f"expected [x, y, z], got {_brief(item)}", k)
             return [math.nan] * 3
+
         read = self.array(value, field, parse)
         return None if read is None else (read[0].reshape(-1, 3), read[1])
 
-    def ints(self, value: object, field: str,
-             nonnegative: bool = False) -> tuple[FloatArray, BoolArray] | None:
+    def ints(
+        self, value: object, field: str, nonnegative: bool = False
+    ) -> tuple[FloatArray, BoolArray] | None:
         """Integers, as exact floats (|v| < 2**53); NaN where bad."""
+
         def parse(item: object, k: int) -> float:
             number = self.integer(item, field, nonnegative, k)
             return math.nan if number is None else number
+
         return self.array(value, field, parse)
 
     def flanks(self, value: object, field: str) -> tuple[FloatArray, BoolArray] | None:
         """Flank names as their codes."""
+
         def parse(item: object, k: int) -> float:
             if isinstance(item, str) and item in FLANKS:
                 return FLANKS.index(item)
             self.flag(field, _flank_error(item), k)
             return math.nan
+
         return self.array(value, field, parse)
 
 
@@ -1261,8 +1527,10 @@ def loads_json(text: str, design: Design | None = None) -> LtcaData:
     if top is None or not _json_format_ok(top, reader):
         raise LtcaFormatError(_json_problems(reader.issues))
     header = _json_header(top, reader)
-    cases = [_json_case(item, i, header.factors, reader)
-             for i, item in enumerate(_json_load_cases(top, reader))]
+    cases = [
+        _json_case(item, i, header.factors, reader)
+        for i, item in enumerate(_json_load_cases(top, reader))
+    ]
     built, issues = _check_raw(cases, header, design)
     if reader.issues or issues:
         raise LtcaFormatError(_json_problems(reader.issues + issues))
@@ -1294,8 +1562,10 @@ def _json_load_cases(top: Mapping[str, Any], reader: _JsonReader) -> list[Any]:
 
 def _json_header(top: Mapping[str, Any], reader: _JsonReader) -> _Header:
     count = len(reader.issues)
-    teeth = [reader.integer(top[k], k, False) if k in top else None
-             for k in ("teeth_pinion", "teeth_gear")]
+    teeth = [
+        reader.integer(top[k], k, False) if k in top else None
+        for k in ("teeth_pinion", "teeth_gear")
+    ]
     factors = dict.fromkeys(UNITS, 1.0)
     units = reader.mapping(top["units"], "units") if "units" in top else None
     if units is not None:
@@ -1303,12 +1573,22 @@ def _json_header(top: Mapping[str, Any], reader: _JsonReader) -> _Header:
         factors, problems = _unit_factors(declared)
         for q, message in problems:
             reader.flag(f"units.{q}", message)
-    source = reader.keys(top["source"], "source", (), ("tool", "version", "notes")) \
-        if "source" in top else None
-    tool, version, notes = (reader.text(source[k], f"source.{k}") if source and k in source else ""
-                            for k in ("tool", "version", "notes"))
-    return _Header(teeth[0], teeth[1], factors, LtcaSource(tool, version, notes),
-                   ok=len(reader.issues) == count)
+    source = (
+        reader.keys(top["source"], "source", (), ("tool", "version", "notes"))
+        if "source" in top
+        else None
+    )
+    tool, version, notes = (
+        reader.text(source[k], f"source.{k}") if source and k in source else ""
+        for k in ("tool", "version", "notes")
+    )
+    return _Header(
+        teeth[0],
+        teeth[1],
+        factors,
+        LtcaSource(tool, version, notes),
+        ok=len(reader.issues) == count,
+    )
 
 
 def _json_case(
@@ -1321,12 +1601,19 @@ def _json_case(
     return replace(case, clean=case.clean and not r.issues)
 
 
-def _json_case_fields(doc: Mapping[str, Any], factors: Mapping[str, float],
-                      r: _JsonReader) -> _RawCase:
-    torque = r.number(doc["pinion_torque"], "pinion_torque", factors["torque"]) \
-        if "pinion_torque" in doc else None
-    roll = r.floats(doc["roll_angles"], "roll_angles", factors["roll_angle"]) \
-        if "roll_angles" in doc else None
+def _json_case_fields(
+    doc: Mapping[str, Any], factors: Mapping[str, float], r: _JsonReader
+) -> _RawCase:
+    torque = (
+        r.number(doc["pinion_torque"], "pinion_torque", factors["torque"])
+        if "pinion_torque" in doc
+        else None
+    )
+    roll = (
+        r.floats(doc["roll_angles"], "roll_angles", factors["roll_angle"])
+        if "roll_angles" in doc
+        else None
+    )
     te = r.floats(doc["te_loaded"], "te_loaded", factors["te"]) if "te_loaded" in doc else None
     pairs = r.ints(doc["pairs"], "pairs") if "pairs" in doc else None
     if roll is not None and te is not None and te[0].size != roll[0].size:
@@ -1336,13 +1623,20 @@ def _json_case_fields(doc: Mapping[str, Any], factors: Mapping[str, float],
         te0 = _json_te_unloaded(doc["te_unloaded"], (roll[0].size, pairs[0].size), factors["te"], r)
     cells = _json_cells(doc["cells"], factors, r) if "cells" in doc else None
     parts = (torque, roll, te, pairs, te0, cells)
-    return _RawCase(torque, None if roll is None else roll[0], None if te is None else te[0],
-                    None if pairs is None else _as_int(pairs[0]), te0, cells,
-                    clean=all(part is not None for part in parts))
+    return _RawCase(
+        torque,
+        None if roll is None else roll[0],
+        None if te is None else te[0],
+        None if pairs is None else _as_int(pairs[0]),
+        te0,
+        cells,
+        clean=all(part is not None for part in parts),
+    )
 
 
-def _json_te_unloaded(value: object, shape: tuple[int, int], factor: float,
-                      r: _JsonReader) -> FloatArray | None:
+def _json_te_unloaded(
+    value: object, shape: tuple[int, int], factor: float, r: _JsonReader
+) -> FloatArray | None:
     """te_unloaded: n_roll lists of n_pairs numbers or nulls."""
     if not isinstance(value, list) or len(value) != shape[0]:
         what = f"{len(value)} rows" if isinstance(value, list) else _brief(value)
@@ -1371,8 +1665,11 @@ def _json_cells(value: object, factors: Mapping[str, float], r: _JsonReader) -> 
         "flank": r.flanks(doc["flank"], "cells.flank"),
         "position": r.vectors(doc["position"], "cells.position", factors["length"]),
         "normal": r.vectors(doc["normal"], "cells.normal", 1.0),
-        **{k: r.floats(doc[k], f"cells.{k}", factors[k], nullable=True)
-           for k in _CSV_OPTIONAL if k in doc},
+        **{
+            k: r.floats(doc[k], f"cells.{k}", factors[k], nullable=True)
+            for k in _CSV_OPTIONAL
+            if k in doc
+        },
     }
     arrays = {k: v for k, v in parts.items() if v is not None}
     if len(arrays) < len(parts):
@@ -1386,9 +1683,17 @@ def _json_cells(value: object, factors: Mapping[str, float], r: _JsonReader) -> 
     absent = (np.full(n, np.nan), np.ones(n, dtype=np.bool_))
     f, p, a = (arrays.get(k, absent)[0] for k in _CSV_OPTIONAL)
     parsed = np.logical_and.reduce([ok for _, ok in arrays.values()])
-    return _RawCells(_as_int(arrays["roll_index"][0]), _as_int(arrays["pair"][0]),
-                     _as_int(arrays["flank"][0]), arrays["position"][0], arrays["normal"][0],
-                     f, p, a, parsed)
+    return _RawCells(
+        _as_int(arrays["roll_index"][0]),
+        _as_int(arrays["pair"][0]),
+        _as_int(arrays["flank"][0]),
+        arrays["position"][0],
+        arrays["normal"][0],
+        f,
+        p,
+        a,
+        parsed,
+    )
 
 
 def _as_int(values: FloatArray) -> IntArray:

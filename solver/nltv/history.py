@@ -256,9 +256,7 @@ def tooth_force_history(
     return _history(tables, steady, eng, int(pair))
 
 
-def all_tooth_histories(
-    system: NltvSystem, steady: SteadyState
-) -> tuple[ToothForceHistory, ...]:
+def all_tooth_histories(system: NltvSystem, steady: SteadyState) -> tuple[ToothForceHistory, ...]:
     """The distinct tooth-pair histories of the recording.
 
     In a period-n response pair P and pair P + n see the same history (the mesh tables repeat

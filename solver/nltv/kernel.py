@@ -8,7 +8,8 @@ midpoint (tables hold 2 n_steps rows per cycle). The right-hand side is
     F_j = k_j(φ) f(x_j) + c_j(φ) ẋ_j 𝟙[contact],   x_j = h̃_jᵀq − e_j(φ),   ẋ_j = h̃_jᵀq̇ − Ω_p e_j'(φ)
 
 with the shifted backlash function f(x) = x (x > 0, drive contact), 0 (−B ≤ x ≤ 0, separation),
-x + B (x < −B, back-side contact). State y = [q (14), q̇ (14)].
+x + B (x < −B, back-side contact). In contact the force is clipped at zero (drive ≥ 0, back ≤ 0):
+the damper cannot make a flank pull just before it separates. State y = [q (14), q̇ (14)].
 
 All functions are ``nogil``: sweeps run points on threads in parallel.
 """
@@ -47,9 +48,9 @@ def _rhs(
             x += ht[row, s, j] * y[j]
             xd += ht[row, s, j] * y[N_DOF + j]
         if x > 0.0:
-            f = k * x + ct[row, s] * xd
+            f = max(k * x + ct[row, s] * xd, 0.0)  # a flank pushes, never pulls
         elif x < -backlash:
-            f = k * (x + backlash) + ct[row, s] * xd
+            f = min(k * (x + backlash) + ct[row, s] * xd, 0.0)
         else:
             f = 0.0
             if not gate:

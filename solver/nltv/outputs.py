@@ -504,9 +504,7 @@ def _interface_regimes(
     )
 
 
-def summarize(
-    system: NltvSystem, steady: SteadyState, *, n_harmonics: int = 5
-) -> PointSummary:
+def summarize(system: NltvSystem, steady: SteadyState, *, n_harmonics: int = 5) -> PointSummary:
     """Reduce a steady state to the outputs of physics.md §5 (see :class:`PointSummary`).
 
     Parameters

@@ -32,6 +32,9 @@ ComplexArray = npt.NDArray[np.complex128]
 #: the only coast model available without coast-flank LTCA data (physics.md §8.4).
 COAST_MODEL = "mirrored drive-side parameters"
 
+#: Classical RK4 is stable for |λ dt| < 2.83 on the imaginary axis; we stay below 2.8.
+RK4_STABILITY_LIMIT = 2.8
+
 
 @dataclass(frozen=True)
 class NltvOptions:
@@ -156,6 +159,13 @@ class NltvSystem:
         """RK4 steps per mesh cycle at ``mesh_frequency_hz``: a power of two ≥ the minimum
         with ω_max dt ≤ ``max_phase_per_step``."""
         if options.steps_per_cycle is not None:
+            phase = self.omega_max / (mesh_frequency_hz * options.steps_per_cycle)
+            if phase > RK4_STABILITY_LIMIT:
+                raise SolverInputError(
+                    f"NltvOptions.steps_per_cycle={options.steps_per_cycle} is unstable at "
+                    f"{mesh_frequency_hz:g} Hz: ω_max dt = {phase:.2f} > {RK4_STABILITY_LIMIT} "
+                    f"(need ≥ {int(np.ceil(self.omega_max / (mesh_frequency_hz * 2.5)))} steps)"
+                )
             return options.steps_per_cycle
         need = self.omega_max / (mesh_frequency_hz * options.max_phase_per_step)
         n = max(options.min_steps_per_cycle, int(np.ceil(need)))
@@ -212,7 +222,7 @@ def build_nltv_system(
         table = mesh
 
         def make(n_grid: int) -> MeshTimeTables:
-            return tables_from_mesh(table, n_grid, eta)
+            return tables_from_mesh(table, n_grid, eta, torque)
     else:
         amp = np.asarray(te_amplitude, dtype=np.complex128)
         if amp.shape != (mean.n_interfaces,):
@@ -220,7 +230,13 @@ def build_nltv_system(
 
         def make(n_grid: int) -> MeshTimeTables:
             return tables_from_mean(
-                mean, np.asarray(model.mesh_damping), design.teeth.pinion, n_grid, amp, harmonic
+                mean,
+                np.asarray(model.mesh_damping),
+                design.teeth.pinion,
+                n_grid,
+                amp,
+                harmonic,
+                quasi_static_force=np.asarray(static.mesh_force),
             )
 
     b = design.backlash if backlash is None else float(backlash)

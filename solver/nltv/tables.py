@@ -78,7 +78,9 @@ def _grid(phi0: float, pitch: float, n_grid: int) -> FloatArray:
     return np.asarray(phi0 + np.arange(n_grid) * pitch / n_grid, dtype=np.float64)
 
 
-def tables_from_mesh(table: MeshTable, n_grid: int, damping_per_stiffness: float) -> MeshTimeTables:
+def tables_from_mesh(
+    table: MeshTable, n_grid: int, damping_per_stiffness: float, pinion_torque: float | None = None
+) -> MeshTimeTables:
     """Tabulate a synthesized mesh; the unloaded TE e_0 is the TE excitation.
 
     Parameters
@@ -89,7 +91,12 @@ def tables_from_mesh(table: MeshTable, n_grid: int, damping_per_stiffness: float
     damping_per_stiffness : float, s
         c_j(φ) = η k_j(φ): the mesh damper follows the stiffness of each pair (η = c̄/k̄ of
         the whole mesh, see :func:`solver.model.build_model`).
+    pinion_torque : float, N·m, optional
+        Torque of the dynamic run. The quasi-static shares are the LTCA's at the synthesis
+        torque scaled by pinion_torque / table.pinion_torque (the stiffness, TE and contact
+        window stay those of the synthesis torque: synthesize at the run's torque to avoid it).
     """
+    torque_scale = 1.0 if pinion_torque is None else pinion_torque / table.pinion_torque
     phi = _grid(float(table.roll_angles[0]), table.mesh_pitch, n_grid)
     state = table.evaluate(phi)
     dk, de = slopes(table, phi)
@@ -104,7 +111,7 @@ def tables_from_mesh(table: MeshTable, n_grid: int, damping_per_stiffness: float
         stiffness_slope=dk,
         h=_h_tilde(state.h_pinion, state.h_gear),
         line_of_action=state.line_of_action,
-        quasi_static_force=np.where(state.in_contact, state.force, 0.0),
+        quasi_static_force=torque_scale * np.where(state.in_contact, state.force, 0.0),
     )
 
 
@@ -116,8 +123,12 @@ def tables_from_mean(
     te_amplitude: ComplexArray,
     harmonic: int = 1,
     phi0: float = 0.0,
+    quasi_static_force: FloatArray | None = None,
 ) -> MeshTimeTables:
     """Constant mean parameters with a harmonic TE on each interface.
+
+    ``quasi_static_force`` (shape (n_if,), N) is each interface's static force at the run's
+    torque (default the mean mesh's own force).
 
     e_j(φ) = ē_0,j + Re{Ê_j exp(i n N_p (φ − φ_0))}, with Ê_j = ``te_amplitude[j]`` (m) and
     n = ``harmonic``; so e_j(t) = ē_0,j + Re{Ê_j e^{i n ω_m t}} at φ = φ_0 + Ω_p t, the
@@ -141,5 +152,6 @@ def tables_from_mean(
         stiffness_slope=np.zeros((n_grid, n_if)),
         h=np.broadcast_to(_h_tilde(mean.h_pinion, mean.h_gear), (n_grid, n_if, 14)).copy(),
         line_of_action=np.broadcast_to(mean.line_of_action, (n_grid, n_if, 3)).copy(),
-        quasi_static_force=ones * mean.force[None, :],
+        quasi_static_force=ones
+        * (mean.force if quasi_static_force is None else quasi_static_force)[None, :],
     )
