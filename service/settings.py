@@ -1,0 +1,55 @@
+"""Service configuration: one pydantic-settings class, environment prefix ``HYPODYN_``.
+
+With nothing set, hypodyn runs embedded: SQLite under ``data_dir`` and an in-process worker
+pool. Setting ``HYPODYN_BROKER_URL`` (Redis) switches run execution to Celery workers; setting
+``HYPODYN_DATABASE_URL`` points every process at the same database (PostgreSQL in production).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, SecretStr, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="HYPODYN_", extra="ignore")
+
+    data_dir: Path = Field(default=Path("hypodyn-data"), description="embedded database and files")
+    database_url: SecretStr | None = Field(
+        default=None, description="SQLAlchemy URL; default sqlite:///<data_dir>/hypodyn.db")
+    broker_url: str | None = Field(
+        default=None, description="Celery broker (redis://…); unset: embedded worker pool")
+    max_upload_bytes: int = Field(default=50 * 2**20, gt=0, description="LTCA upload limit")
+    sweep_chunk_points: int = Field(default=10, gt=0, description="points per sweep task")
+    max_attempts: int = Field(default=3, gt=0, description="worker-loss requeues per run")
+    heartbeat_timeout_s: float = Field(default=120.0, gt=0, description="stale running run")
+    reaper_interval_s: float = Field(default=15.0, gt=0)
+    embedded_workers: int = Field(default=2, gt=0, description="threads of the embedded pool")
+    visibility_timeout_s: int = Field(default=3600, gt=0, description="Redis redelivery")
+    nltv_workers: int = Field(default=1, gt=0, description="threads per sweep task")
+
+    @field_validator("database_url")
+    @classmethod
+    def _known_driver(cls, v: SecretStr | None) -> SecretStr | None:
+        if v is None:
+            return v
+        url = v.get_secret_value()
+        if url.startswith("postgresql://"):
+            url = "postgresql+psycopg://" + url.removeprefix("postgresql://")
+        if not url.startswith(("sqlite", "postgresql+psycopg://")):
+            raise ValueError("database_url must be sqlite:///… or postgresql://…")
+        return SecretStr(url)
+
+    @property
+    def database(self) -> str:
+        """The SQLAlchemy URL in force."""
+        if self.database_url is not None:
+            return self.database_url.get_secret_value()
+        return f"sqlite:///{(self.data_dir / 'hypodyn.db').resolve()}"
+
+    @property
+    def mode(self) -> Literal["embedded", "distributed"]:
+        return "distributed" if self.broker_url else "embedded"
