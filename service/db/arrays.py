@@ -41,7 +41,7 @@ def load_array(blob: ArrayBlob) -> npt.NDArray[np.generic]:
         raise ArrayChecksumError(f"array {blob.id}: unknown codec {blob.codec!r}")
     raw = zlib.decompress(blob.data)
     if len(raw) != blob.nbytes or hashlib.sha256(raw).hexdigest() != blob.sha256:
-        raise ArrayChecksumError(f"array {blob.id}: checksum mismatch, the stored bytes are corrupt")
+        raise ArrayChecksumError(f"array {blob.id}: checksum mismatch, stored bytes are corrupt")
     out: npt.NDArray[np.generic] = np.frombuffer(raw, dtype=np.dtype(blob.dtype)).reshape(
         blob.shape)
     return out
