@@ -34,6 +34,8 @@ from solver.model import build_model
 app = typer.Typer(help=__doc__, no_args_is_help=True, add_completion=False)
 app.add_typer(ltca_app, name="ltca")
 app.command("nltv")(nltv)
+# service commands: API/admin/client (service/cli/server.py) and workers/studies
+# (service/cli/worker.py) register themselves below, one line each.
 
 DesignArg = Annotated[Path, typer.Argument(help="design JSON file (SI units)")]
 LtcaOpt = Annotated[Path | None, typer.Option("--ltca", help="LTCA file, neutral format")]
