@@ -212,3 +212,64 @@ def nltv_history_figure(
         row[1].set_ylabel("tooth-pair force (kN)")
         row[1].legend(fontsize=7)
     return fig
+
+
+def run_points_figure(
+    points: Mapping[str, Sequence[Mapping[str, float | None]]], title: str = ""
+) -> Figure:
+    """A run's summary table against mesh frequency, one curve per sweep direction: DTE (RMS
+    and peak-to-peak), dynamic mesh force RMS, dynamic factor and separation fraction.
+
+    ``points`` maps a direction to its rows (``mesh_frequency_hz``, ``dte_rms``, … in SI
+    units; None where undefined), as the API's summary table gives them.
+    """
+
+    def column(rows: Sequence[Mapping[str, float | None]], name: str, scale: float) -> np.ndarray:
+        return np.array([np.nan if r[name] is None else r[name] * scale for r in rows], float)
+
+    fig = Figure(figsize=(11, 7), layout="constrained")
+    (ax_dte, ax_force), (ax_kv, ax_sep) = fig.subplots(2, 2, sharex=True)
+    for direction, rows in points.items():
+        rows = sorted(rows, key=lambda r: r["mesh_frequency_hz"] or 0.0)
+        f = column(rows, "mesh_frequency_hz", 1.0)
+        style = {"down": "--"}.get(direction, "-")
+        ax_dte.plot(f, column(rows, "dte_rms", 1e6), style, label=f"RMS {direction}")
+        ax_dte.plot(f, column(rows, "dte_peak_to_peak", 1e6), ":", label=f"p-p {direction}")
+        ax_force.plot(f, column(rows, "dynamic_force_rms", 1e-3), style, label=direction)
+        ax_kv.plot(f, column(rows, "dynamic_factor", 1.0), style, label=direction)
+        ax_sep.plot(f, column(rows, "separation_fraction", 1.0), style, label=direction)
+    ax_dte.set_ylabel("DTE (µm)")
+    ax_force.set_ylabel("dynamic mesh force RMS (kN)")
+    ax_kv.set_ylabel("dynamic factor K_v")
+    ax_sep.set_ylabel("separation fraction")
+    for ax in (ax_dte, ax_force, ax_kv, ax_sep):
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in (ax_kv, ax_sep):
+        ax.set_xlabel("mesh frequency (Hz)")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def tooth_history_figure(
+    roll_angle: np.ndarray,
+    force: np.ndarray,
+    quasi_static_force: np.ndarray,
+    *,
+    pair: int,
+    mesh_frequency_hz: float,
+) -> Figure:
+    """One tooth pair's dynamic and quasi-static force (N) against the pinion roll angle from
+    its engagement start (rad), as stored per run, operating point and pair."""
+    fig = Figure(figsize=(7, 4), layout="constrained")
+    ax = fig.subplots()
+    psi = np.asarray(roll_angle) * _DEG
+    ax.plot(psi, np.asarray(force) / 1e3, label="dynamic")
+    ax.plot(psi, np.asarray(quasi_static_force) / 1e3, "--", label="quasi-static (LTCA)")
+    ax.set_title(f"tooth pair {pair} at {mesh_frequency_hz:.0f} Hz mesh frequency", fontsize=9)
+    ax.set_xlabel("pinion roll angle from engagement start (deg)")
+    ax.set_ylabel("tooth-pair force (kN)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    return fig

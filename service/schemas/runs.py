@@ -1,0 +1,34 @@
+"""Runs: the points of a study's parameter space (independent of the study specification)."""
+
+from __future__ import annotations
+
+import uuid
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import Field
+
+from service.schemas.common import Resource
+
+RunState = Literal["queued", "running", "succeeded", "failed", "failed_resource", "cancelled"]
+StudyState = Literal["queued", "running", "completed", "failed", "cancelled"]
+
+
+class RunRead(Resource):
+    """One point of a study's parameter space."""
+
+    study_id: uuid.UUID
+    index: int = Field(description="index of the run in its study")
+    parameters: dict[str, Any] = Field(description="field path → value of this run, SI units")
+    state: RunState
+    attempts: int = Field(description="executions started (worker-loss redeliveries count)")
+    chunks_total: int
+    chunks_done: int
+    points_total: int = Field(description="operating points in this run")
+    points_done: int
+    heartbeat_at: datetime | None
+    started_at: datetime | None
+    finished_at: datetime | None
+    worker: str
+    error: str = Field(description="why the run failed ('' otherwise)")
+    summary: dict[str, Any] | None = Field(description="run-level results (modes, LTI peaks)")

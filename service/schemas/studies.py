@@ -1,0 +1,67 @@
+"""Studies and runs. The study specification itself is :class:`service.studies.StudySpec`."""
+
+from __future__ import annotations
+
+import uuid
+from datetime import datetime
+from typing import Any
+
+from pydantic import Field
+
+from service.schemas.common import InputModel, OutputModel, Resource
+from service.schemas.runs import StudyState
+from service.studies import StudySpec
+
+
+class StudyCreate(InputModel):
+    """A study to submit: a stored design and what to compute over which parameter space."""
+
+    design_id: uuid.UUID = Field(description="a design of the caller's project")
+    spec: StudySpec
+
+
+class StudyProgress(OutputModel):
+    """Runs per state, and operating points computed over all runs."""
+
+    queued: int = 0
+    running: int = 0
+    succeeded: int = 0
+    failed: int = 0
+    failed_resource: int = Field(default=0, description="failed after repeated worker loss")
+    cancelled: int = 0
+    points_done: int = Field(default=0, description="operating points computed")
+    points_total: int = Field(default=0, description="operating points in all runs")
+
+
+class StudyCreated(OutputModel):
+    """The submitted study."""
+
+    id: uuid.UUID
+    n_runs: int = Field(description="runs the parameter space expanded into")
+    state: StudyState
+
+
+class StudyRead(Resource):
+    design_id: uuid.UUID
+    name: str
+    state: StudyState
+    cancel_requested: bool
+    n_runs: int
+    idempotency_key: str | None
+    finished: datetime | None = Field(description="when the last run ended, UTC")
+    spec: dict[str, Any] = Field(description="the validated study specification")
+    progress: StudyProgress
+
+
+class StudySummary(Resource):
+    """A study in a list (without its specification)."""
+
+    design_id: uuid.UUID
+    name: str
+    state: StudyState
+    n_runs: int
+    finished: datetime | None
+
+
+class ResubmitResult(OutputModel):
+    resubmitted: int = Field(description="failed runs queued again")
