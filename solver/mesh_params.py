@@ -150,7 +150,7 @@ def constant_mesh(design: Design) -> MeanMesh:
         force=np.array([force]),
         te_loaded=np.zeros(1),
         te_unloaded=np.zeros(1),
-        line_of_action=np.array([mc.line_of_action]),
+        line_of_action=loa[None, :],
         mesh_point=np.array([mc.point]),
         pinion_torque=design.operating.pinion_torque,
         te_harmonics=np.zeros(0, dtype=complex),

@@ -134,7 +134,7 @@ def split_mesh(design: Design, n: int, offsets: np.ndarray | None = None,
     assert mc is not None
     off = np.zeros((n, 3)) if offsets is None else offsets
     points = np.asarray(mc.point) + off
-    loas = np.tile(np.asarray(mc.line_of_action), (n, 1))
+    loas = np.tile(constant_mesh(design).line_of_action[0], (n, 1))   # the unit-normalized LOA
     return mean_mesh(design, points, loas, [mc.stiffness / n] * n, te_unloaded=[te] * n)
 
 

@@ -214,6 +214,41 @@ def _period(
     return 0, last
 
 
+def _classify(
+    period: int,
+    history: list[float],
+    floquet: float,
+    cycles: int,
+    residual: float,
+    options: NltvOptions,
+) -> tuple[StatusName, str]:
+    """Status of a point from its Poincaré distances (one per chunk of cycles).
+
+    "non_periodic" only when the distance has stopped shrinking although the orbit's slowest
+    Floquet multiplier μ (from shooting) would have shrunk it by at least half over the same
+    span: a lightly damped driveline mode (μ ≈ 0.9997 per cycle) is slow, not chaotic.
+    """
+    if period:
+        return "periodic", f"period-{period} response"
+    half = len(history) // 2
+    span = half * CHUNK_CYCLES
+    expected = floquet**span if np.isfinite(floquet) and floquet < 1.0 else 0.0
+    if half >= 4 and expected < 0.5 and min(history[half:]) > 0.5 * min(history[:half]):
+        return "non_periodic", (
+            f"no period ≤ {options.max_period} within {cycles} cycles and the Poincaré distance "
+            f"stopped shrinking ({residual:.2e}): quasi-periodic or chaotic"
+        )
+    slow = (
+        f"; the slowest Floquet multiplier {floquet:.5f} needs ~"
+        f"{int(np.log(options.tolerance) / np.log(floquet))} cycles to decay"
+        if 0.0 < expected
+        else ""
+    )
+    return "max_cycles", (
+        f"still converging after {cycles} cycles (Poincaré distance {residual:.2e}){slow}"
+    )
+
+
 def solve_point(
     system: NltvSystem,
     mesh_frequency_hz: float,
@@ -252,24 +287,7 @@ def solve_point(
         history.append(residual)
         if period:
             break
-    status: StatusName
-    if period:
-        status, message = "periodic", f"period-{period} response"
-    elif len(history) >= 8 and min(history[len(history) // 2 :]) > 0.5 * min(
-        history[: len(history) // 2]
-    ):
-        status, message = (
-            "non_periodic",
-            (
-                f"no period ≤ {opts.max_period} within {cycles} cycles and the Poincaré distance "
-                f"stopped shrinking ({residual:.2e}): quasi-periodic or chaotic"
-            ),
-        )
-    else:
-        status, message = (
-            "max_cycles",
-            (f"still converging after {cycles} cycles (Poincaré distance {residual:.2e})"),
-        )
+    status, message = _classify(period, history, floquet, cycles, residual, opts)
     n_rec = (
         opts.record_cycles if period <= 1 else period * int(np.ceil(opts.record_cycles / period))
     )

@@ -81,10 +81,28 @@ class NltvOptions:
     record_cycles: int = 32
     warmup_cycles: int = 4
     shooting: bool = True
-    newton_iterations: int = 8
+    newton_iterations: int = 16
     gate_damping: bool = True
 
     def __post_init__(self) -> None:
+        for name in (
+            "min_steps_per_cycle",
+            "converged_cycles",
+            "max_cycles",
+            "max_period",
+            "record_cycles",
+            "warmup_cycles",
+            "newton_iterations",
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise SolverInputError(f"NltvOptions.{name} must be an integer, not {value!r}")
+        if self.steps_per_cycle is not None and (
+            isinstance(self.steps_per_cycle, bool) or not isinstance(self.steps_per_cycle, int)
+        ):
+            raise SolverInputError(
+                f"NltvOptions.steps_per_cycle must be an integer, not {self.steps_per_cycle!r}"
+            )
         checks = [
             ("min_steps_per_cycle", self.min_steps_per_cycle >= 8),
             ("max_phase_per_step", 0 < self.max_phase_per_step <= 2.0),
@@ -143,6 +161,7 @@ class NltvSystem:
     teeth_gear: int
     coast_model: str
     _make_tables: Callable[[int], MeshTimeTables] = field(repr=False)
+    step_multiple: int = 1
     _cache: dict[int, MeshTimeTables] = field(default_factory=dict, repr=False)
 
     def tables(self, n_steps: int) -> MeshTimeTables:
@@ -156,8 +175,13 @@ class NltvSystem:
         return 2.0 * np.pi * mesh_frequency_hz / self.teeth_pinion
 
     def steps_per_cycle(self, mesh_frequency_hz: float, options: NltvOptions) -> int:
-        """RK4 steps per mesh cycle at ``mesh_frequency_hz``: a power of two ≥ the minimum
-        with ω_max dt ≤ ``max_phase_per_step``."""
+        """RK4 steps per mesh cycle at ``mesh_frequency_hz``: the smallest multiple of
+        ``step_multiple`` that is ≥ the minimum and gives ω_max dt ≤ ``max_phase_per_step``.
+
+        For a synthesized table ``step_multiple`` is 2 n_roll, so every tooth pair's contact
+        window edge (half a roll step beyond its sampled contact, where its stiffness jumps)
+        falls on a step boundary: a jump inside an RK4 step would cut the method to first
+        order (halving dt changed the RMS force by 0.5 % with power-of-two step counts)."""
         if options.steps_per_cycle is not None:
             phase = self.omega_max / (mesh_frequency_hz * options.steps_per_cycle)
             if phase > RK4_STABILITY_LIMIT:
@@ -169,7 +193,8 @@ class NltvSystem:
             return options.steps_per_cycle
         need = self.omega_max / (mesh_frequency_hz * options.max_phase_per_step)
         n = max(options.min_steps_per_cycle, int(np.ceil(need)))
-        return int(2 ** int(np.ceil(np.log2(n))))
+        m = self.step_multiple
+        return int(m * int(np.ceil(n / m)))
 
     def energy_norm(self, y: FloatArray) -> FloatArray:
         """‖y‖_E over the last axis of ``y`` (shape (..., 28)), J^½."""
@@ -257,6 +282,7 @@ def build_nltv_system(
         energy_matrix=np.array(model.K),
         h_reference=w @ model.h_tilde,
         omega_max=float(np.sqrt(np.max(np.abs(eig)))),
+        step_multiple=2 * mesh.roll_angles.shape[0] if isinstance(mesh, MeshTable) else 1,
         teeth_pinion=design.teeth.pinion,
         teeth_gear=design.teeth.gear,
         coast_model=COAST_MODEL,
