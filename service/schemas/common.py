@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import math
 import uuid
-from datetime import datetime
+from datetime import UTC, datetime
 from typing import Annotated, Any, Generic, TypeVar
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field
 
 T = TypeVar("T")
 
@@ -21,6 +21,15 @@ def _finite_or_none(value: Any) -> Any:
 
 #: A float that serialises as null where the stored value is NaN or infinite.
 MaybeFloat = Annotated[float | None, BeforeValidator(_finite_or_none)]
+
+
+def _utc(value: datetime) -> datetime:
+    """Naive times are UTC (SQLite drops the zone of timezone-aware columns)."""
+    return value if value.tzinfo is not None else value.replace(tzinfo=UTC)
+
+
+#: A timestamp, always timezone-aware (UTC), on SQLite as on PostgreSQL.
+UtcDatetime = Annotated[datetime, AfterValidator(_utc)]
 
 
 class InputModel(BaseModel):
@@ -39,7 +48,7 @@ class Resource(OutputModel):
     """A stored resource: identified by a UUID, with its creation time."""
 
     id: uuid.UUID = Field(description="resource id")
-    created: datetime = Field(description="creation time, UTC")
+    created: UtcDatetime = Field(description="creation time, UTC")
 
 
 class Page(OutputModel, Generic[T]):

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import uuid
-from datetime import datetime
 from typing import Any, Literal
 
 from pydantic import Field
 
-from service.schemas.common import Resource
+from service.schemas.common import Resource, UtcDatetime
 
 RunState = Literal["queued", "running", "succeeded", "failed", "failed_resource", "cancelled"]
 StudyState = Literal["queued", "running", "completed", "failed", "cancelled"]
@@ -26,9 +25,9 @@ class RunRead(Resource):
     chunks_done: int
     points_total: int = Field(description="operating points in this run")
     points_done: int
-    heartbeat_at: datetime | None
-    started_at: datetime | None
-    finished_at: datetime | None
+    heartbeat_at: UtcDatetime | None
+    started_at: UtcDatetime | None
+    finished_at: UtcDatetime | None
     worker: str
     error: str = Field(description="why the run failed ('' otherwise)")
     summary: dict[str, Any] | None = Field(description="run-level results (modes, LTI peaks)")

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import uuid
-from datetime import datetime
 from typing import Any
 
 from pydantic import Field
 
-from service.schemas.common import InputModel, OutputModel, Resource
+from service.schemas.common import InputModel, OutputModel, Resource, UtcDatetime
 from service.schemas.runs import StudyState
 from service.studies import StudySpec
 
@@ -48,7 +47,7 @@ class StudyRead(Resource):
     cancel_requested: bool
     n_runs: int
     idempotency_key: str | None
-    finished: datetime | None = Field(description="when the last run ended, UTC")
+    finished: UtcDatetime | None = Field(description="when the last run ended, UTC")
     spec: dict[str, Any] = Field(description="the validated study specification")
     progress: StudyProgress
 
@@ -60,7 +59,7 @@ class StudySummary(Resource):
     name: str
     state: StudyState
     n_runs: int
-    finished: datetime | None
+    finished: UtcDatetime | None
 
 
 class ResubmitResult(OutputModel):

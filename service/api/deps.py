@@ -1,0 +1,72 @@
+"""Dependencies of the routes: settings, the session (the only way a route gets one), the
+caller's project from its bearer token, and pagination."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Annotated
+
+from fastapi import Depends, HTTPException, Query, Request, status
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from sqlalchemy.orm import Session
+
+from service.auth import project_for_token
+from service.db.models import Project
+from service.db.session import engine_for
+from service.settings import Settings
+
+#: Methods whose requests only read; every other method gets a write transaction.
+READ_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+UNAUTHORIZED = "missing or invalid bearer token"
+
+
+def get_settings(request: Request) -> Settings:
+    """The Settings the app was created with."""
+    settings: Settings = request.app.state.settings
+    return settings
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+
+
+def get_session(request: Request, settings: SettingsDep) -> Iterator[Session]:
+    """One session per request; routes that write commit it themselves, before responding.
+
+    Writes take SQLite's write lock up front (``BEGIN IMMEDIATE``), so concurrent
+    read-then-write requests queue on the busy timeout instead of failing. Anything not
+    committed is rolled back when the session closes (errors included): no half-written rows.
+    """
+    engine = engine_for(settings)
+    if request.method not in READ_METHODS and engine.dialect.name == "sqlite":
+        engine = engine.execution_options(sqlite_begin="IMMEDIATE")
+    session = Session(engine, expire_on_commit=False)
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+SessionDep = Annotated[Session, Depends(get_session, scope="function")]
+
+_bearer = HTTPBearer(auto_error=False, description="a project token: `Authorization: Bearer "
+                     "<token>` (create one with `hypodyn admin create-token PROJECT`)")
+
+
+def current_project(
+    session: SessionDep,
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+) -> Project:
+    """The project of the request's bearer token; 401 without a valid one."""
+    project = None
+    if credentials is not None and credentials.credentials:
+        project = project_for_token(session=session, token=credentials.credentials)
+    if project is None:
+        raise HTTPException(status.HTTP_401_UNAUTHORIZED, detail=UNAUTHORIZED,
+                            headers={"WWW-Authenticate": "Bearer"})
+    return project
+
+
+CurrentProject = Annotated[Project, Depends(current_project)]
+
+Limit = Annotated[int, Query(ge=1, le=1000, description="page size, items")]
+Offset = Annotated[int, Query(ge=0, description="items to skip")]

@@ -1,0 +1,242 @@
+"""LTCA datasets: uploads in the neutral format, validated against their design, and the mesh
+parameters synthesized from them."""
+
+from __future__ import annotations
+
+import math
+import uuid
+from dataclasses import dataclass
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response, status
+from starlette.datastructures import UploadFile
+
+from service import repository
+from service.api.deps import CurrentProject, Limit, Offset, SessionDep, SettingsDep
+from service.api.errors import not_found, problem, too_large, unprocessable
+from service.cli.reports import mesh_rows
+from service.db.models import LtcaDataset
+from service.db.session import write_session
+from service.schemas.common import Page
+from service.schemas.ltca import LtcaDatasetRead, MeshModel, MeshParametersRead
+from solver.design import parse_design
+from solver.errors import LtcaFormatError, SolverInputError
+from solver.ltca.data import LtcaData
+from solver.ltca.format import loads, loads_csv, loads_json
+from solver.mesh_params import MeshTable
+from solver.synthesis import SynthesisOptions, synthesize
+
+router = APIRouter(tags=["ltca"])
+
+#: Raw-body media types and the format they announce.
+MEDIA_FORMATS: dict[str, Literal["csv", "json"]] = {
+    "text/csv": "csv", "application/json": "json"}
+_UPLOAD_BODY = {
+    "required": True,
+    "description": "an LTCA file in the neutral format hypodyn-ltca 1, as the raw body or as "
+                   "the multipart field `file`",
+    "content": {
+        "text/csv": {"schema": {"type": "string"}},
+        "application/json": {"schema": {"type": "object"}},
+        "multipart/form-data": {"schema": {
+            "type": "object", "required": ["file"],
+            "properties": {"file": {"type": "string", "format": "binary"}}}},
+    },
+}
+
+
+@dataclass(frozen=True)
+class Upload:
+    raw: bytes
+    #: csv or json where the media type (or file name) says so; None: sniff the content.
+    hint: Literal["csv", "json"] | None
+
+
+async def read_upload(request: Request, settings: SettingsDep) -> Upload:
+    """The uploaded file, from a raw body or a multipart ``file`` field, at most
+    ``settings.max_upload_bytes`` (the stream itself is cut off by BodyLimitMiddleware)."""
+    media = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if media == "multipart/form-data":
+        form = await request.form(max_files=1, max_fields=0)
+        file = form.get("file")
+        if not isinstance(file, UploadFile):
+            raise unprocessable([problem("file", "multipart upload needs a file field 'file'")])
+        raw = await file.read()
+        name = (file.filename or "").lower()
+        part_media = (file.content_type or "").split(";")[0].strip().lower()
+        hint = MEDIA_FORMATS.get(part_media) or (
+            "csv" if name.endswith(".csv") else "json" if name.endswith(".json") else None)
+    elif media in MEDIA_FORMATS:
+        raw = await request.body()
+        hint = MEDIA_FORMATS[media]
+    else:
+        raise HTTPException(status.HTTP_415_UNSUPPORTED_MEDIA_TYPE,
+                            detail=f"unsupported Content-Type {media or '(none)'!r}: send "
+                                   "text/csv, application/json or multipart/form-data")
+    if len(raw) > settings.max_upload_bytes:
+        raise too_large(settings.max_upload_bytes)
+    return Upload(raw, hint)
+
+
+def _parse(upload: Upload, design_body: dict[str, Any]) -> tuple[LtcaData, Literal["csv", "json"]]:
+    """Decode and validate against the design; 422 listing every problem with its location."""
+    try:
+        text = upload.raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise unprocessable([problem("body", f"not UTF-8 text: byte {exc.start} is invalid")]
+                            ) from None
+    fmt = upload.hint or ("json" if text.removeprefix("\ufeff").lstrip().startswith("{")
+                          else "csv")
+    reader = {"csv": loads_csv, "json": loads_json}[fmt] if upload.hint else loads
+    try:
+        return reader(text, parse_design(design_body)), fmt
+    except LtcaFormatError as exc:
+        raise unprocessable(problem(p.location, p.message) for p in exc.problems) from None
+
+
+def _dataset_or_404(session: SessionDep, project: CurrentProject, dataset_id: uuid.UUID
+                    ) -> LtcaDataset:
+    row = repository.get_ltca_dataset(session=session, project_id=project.id,
+                                      dataset_id=dataset_id)
+    if row is None:
+        raise not_found("LTCA dataset")
+    return row
+
+
+@router.post(
+    "/designs/{design_id}/ltca",
+    status_code=status.HTTP_201_CREATED,
+    summary="Upload an LTCA file for a design (CSV or JSON, neutral format)",
+    openapi_extra={"requestBody": _UPLOAD_BODY},
+    responses={200: {"model": LtcaDatasetRead, "description": "these bytes existed already"},
+               413: {"description": "larger than the upload limit"},
+               415: {"description": "not CSV, JSON or multipart"}},
+)
+def upload_ltca(
+    design_id: uuid.UUID,
+    session: SessionDep,
+    project: CurrentProject,
+    upload: Annotated[Upload, Depends(read_upload)],
+    response: Response,
+    source_tool: Annotated[str | None, Query(
+        max_length=200, description="program that produced the data (default: the file's)")
+    ] = None,
+    source_version: Annotated[str | None, Query(
+        max_length=100, description="its version (default: the file's)")] = None,
+    notes: Annotated[str | None, Query(
+        max_length=10_000, description="provenance notes (default: the file's)")] = None,
+) -> LtcaDatasetRead:
+    """Validate the file against the design (tooth counts, roll grid, normals, positions, …)
+    and store it with its provenance. The same bytes uploaded again for the same design answer
+    200 with the first upload."""
+    design = repository.get_design(session=session, project_id=project.id, design_id=design_id)
+    if design is None:
+        raise not_found("design")
+    data, fmt = _parse(upload, design.body)
+    row, created = repository.get_or_create_ltca_dataset(
+        session=session, design=design, raw=upload.raw, data=data, file_format=fmt,
+        source_tool=data.source.tool if source_tool is None else source_tool,
+        source_version=data.source.version if source_version is None else source_version,
+        notes=data.source.notes if notes is None else notes)
+    session.commit()
+    if not created:
+        response.status_code = status.HTTP_200_OK
+    return LtcaDatasetRead.model_validate(row)
+
+
+@router.get("/designs/{design_id}/ltca", summary="List a design's LTCA datasets, newest first")
+def list_ltca(design_id: uuid.UUID, session: SessionDep, project: CurrentProject,
+              limit: Limit = 100, offset: Offset = 0) -> Page[LtcaDatasetRead]:
+    design = repository.get_design(session=session, project_id=project.id, design_id=design_id)
+    if design is None:
+        raise not_found("design")
+    rows, count = repository.list_ltca_datasets(session=session, design=design, limit=limit,
+                                                offset=offset)
+    return Page[LtcaDatasetRead](data=[LtcaDatasetRead.model_validate(r) for r in rows],
+                                 count=count)
+
+
+@router.get("/ltca/{dataset_id}", summary="Get an LTCA dataset (provenance and summary)")
+def get_ltca(dataset_id: uuid.UUID, session: SessionDep, project: CurrentProject
+             ) -> LtcaDatasetRead:
+    return LtcaDatasetRead.model_validate(_dataset_or_404(session, project, dataset_id))
+
+
+def _finite(value: Any) -> Any:
+    """``value`` with arrays as nested lists and non-finite floats as None (JSON has no NaN)."""
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind == "f":
+            return np.where(np.isfinite(value), value, None).tolist()
+        return value.tolist()
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
+
+
+def mesh_body(table: MeshTable) -> dict[str, Any]:
+    """The stored/returned form of a mesh table (all but the dataset id)."""
+    per_roll = {name: getattr(table, name) for name in (
+        "roll_angles", "force", "stiffness", "te_loaded", "te_unloaded", "in_contact",
+        "mesh_point", "line_of_action", "dropped_couple", "h_pinion", "h_gear",
+        "te_angular_loaded")}
+    return _finite({"model": table.kind, "pinion_torque": table.pinion_torque,
+                    "contact_ratio": table.contact_ratio, "options": table.options,
+                    "interfaces": mesh_rows(table), "per_roll": per_roll})
+
+
+@router.get(
+    "/ltca/{dataset_id}/mesh",
+    summary="Mesh parameters synthesized from a dataset's load case",
+    responses={422: {"description": "no such load case, or options the data cannot satisfy"}},
+)
+def get_mesh(
+    dataset_id: uuid.UUID,
+    session: SessionDep,
+    settings: SettingsDep,
+    project: CurrentProject,
+    model: Annotated[MeshModel, Query(description="single- or multi-point mesh")] = "multi",
+    torque: Annotated[float | None, Query(
+        description="pinion torque of the load case, N·m; needed when the data hold several")
+    ] = None,
+    unloaded_te: Annotated[Literal["per_pair", "common"], Query(
+        description="per-pair or common unloaded TE")] = "per_pair",
+    stiffness: Annotated[Literal["secant", "incremental"], Query(
+        description="secant or incremental mesh stiffness")] = "secant",
+    flank: Annotated[Literal["drive", "coast"], Query(description="flank")] = "drive",
+) -> MeshParametersRead:
+    """Per-interface time-averaged parameters and per-roll-angle arrays (physics.md §2). The
+    result is cached per (dataset, model, torque, options); a miss is computed in the request
+    (milliseconds)."""
+    dataset = _dataset_or_404(session, project, dataset_id)
+    options = SynthesisOptions(unloaded_te=unloaded_te, stiffness=stiffness, flank=flank)
+    options_hash = repository.synthesis_options_hash(options)
+    torques = dataset.summary["torques"]
+    requested = torques[0] if torque is None and len(torques) == 1 else torque
+    cached = None if requested is None else repository.get_mesh_parameters(
+        session=session, dataset_id=dataset.id, model=model, pinion_torque=requested,
+        options_hash=options_hash)
+    if cached is not None:
+        return MeshParametersRead.model_validate({"dataset_id": dataset.id, **cached.body})
+    design = repository.get_design(session=session, project_id=project.id,
+                                   design_id=dataset.design_id)
+    assert design is not None  # same project, and designs cascade to their datasets
+    solver_design = parse_design(design.body)
+    data = loads(repository.ltca_text(session=session, dataset=dataset), solver_design)
+    try:
+        table = synthesize(data, solver_design, model=model, pinion_torque=requested,
+                           options=options)
+    except SolverInputError as exc:
+        raise unprocessable([problem("query.torque" if "torque" in str(exc) else "query",
+                                     str(exc))]) from None
+    body = mesh_body(table)
+    session.rollback()  # end the read transaction before writing the cache row
+    with write_session(settings) as cache:
+        repository.save_mesh_parameters(session=cache, dataset_id=dataset.id, model=model,
+                                        pinion_torque=table.pinion_torque,
+                                        options_hash=options_hash, body=body)
+    return MeshParametersRead.model_validate({"dataset_id": dataset.id, **body})
