@@ -40,6 +40,10 @@ POINT_COLUMNS = ("direction", "point_index", "mesh_frequency_hz", "status", "per
                  *(c for c in POINT_NUMERIC_COLUMNS if c not in
                    ("point_index", "mesh_frequency_hz", "period")),
                  "regime")
+#: Column types of an export without rows (with rows, Arrow infers them).
+_EMPTY_TYPES = {"run_index": pa.int64(), "point_index": pa.int64(), "period": pa.int64(),
+                **{c: pa.float64() for c in POINT_NUMERIC_COLUMNS
+                   if c not in ("point_index", "period")}}
 #: The prefix of run-parameter columns.
 PARAM_PREFIX = "param."
 
@@ -94,8 +98,10 @@ def points_table(records: Iterable[Mapping[str, Any]], meta: Mapping[str, str]) 
     names += [*params, *POINT_COLUMNS, "extra"]
     extra_names = [k for r in rows for k in r if k not in names]
     names += list(dict.fromkeys(extra_names))
-    columns = {n: _column([r.get(n) for r in rows]) for n in names}
-    table = pa.table(columns) if rows else pa.table({n: pa.array([], pa.null()) for n in names})
+    if rows:
+        table = pa.table({n: _column([r.get(n) for r in rows]) for n in names})
+    else:
+        table = pa.table({n: pa.array([], _EMPTY_TYPES.get(n, pa.string())) for n in names})
     units = {**point_units(), **{p: "SI" for p in params}}
     return _with_metadata(table, {**meta, "hypodyn.table": "points",
                                   "hypodyn.units": json.dumps(units)})
@@ -126,8 +132,8 @@ def tooth_histories_table(
              "sample": pa.int32(), "direction": pa.string()}
     columns = {"run_id": pa.array(np.concatenate(run_ids) if run_ids else [], pa.string())}
     for name, chunks in parts.items():
-        values = np.concatenate(chunks) if chunks else np.array([])
-        columns[name] = pa.array(values, types.get(name, pa.float64()))
+        kind = types.get(name, pa.float64())
+        columns[name] = pa.array(np.concatenate(chunks), kind) if chunks else pa.array([], kind)
     units = {"mesh_frequency_hz": "Hz", "sample": "", **TOOTH_HISTORY_COLUMNS}
     return _with_metadata(pa.table(columns), {**meta, "hypodyn.table": "tooth_histories",
                                               "hypodyn.units": json.dumps(units)})

@@ -50,7 +50,8 @@ def insert_results(settings: Settings, project_id: Any, design_id: Any,
     dte_peak_to_peak values (m) at 1000, 2000, … Hz; point 0 of each run has tooth histories
     of pairs 0 and 1. ``nan_point``: also a point whose dynamic factor is NaN (PostgreSQL)."""
     with write_session(settings) as session:
-        study = Study(project_id=project_id, design_id=design_id, name="stored", spec={},
+        study = Study(project_id=project_id, design_id=uuid.UUID(str(design_id)),
+                      name="stored", spec={},
                       state="completed", n_runs=len(peaks))
         session.add(study)
         session.flush()
@@ -69,7 +70,8 @@ def insert_results(settings: Settings, project_id: Any, design_id: Any,
             if nan_point:
                 session.add(RunPoint(run_id=run.id, direction="up", point_index=0,
                                      mesh_frequency_hz=1000.0,
-                                     **{**POINT_DEFAULTS, "dynamic_factor": float("nan")}))
+                                     **{**POINT_DEFAULTS, "dte_peak_to_peak": 0.0,
+                                        "dynamic_factor": float("nan")}))
             for pair in (0, 1):
                 t = np.linspace(0.0, 1e-3, 50)
                 samples = np.column_stack([t, t * 100.0, 1000.0 + pair + t, 900.0 + t])
