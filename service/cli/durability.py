@@ -1,0 +1,440 @@
+"""``hypodyn durability``: fatigue damage, life and safety factors from per-tooth forces.
+
+Reads the per-tooth force histories ``hypodyn nltv --out X.parquet`` writes to
+``X.tooth.parquet`` (and, when present, its summary ``X.csv`` for each point's torque, speed and
+contact regime), builds the duty cycle, and writes one row per member × flank × mode × tooth
+with units in the column names and provenance columns (docs/durability.md).
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.metadata
+import json as jsonlib
+import math
+from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from matplotlib.figure import Figure
+
+from service.cli.common import err_console, fail, load_design, print_json, read_text, save_figure
+from solver.design import Design
+from solver.durability import (
+    RESIDUE_MODES,
+    DurabilityStudy,
+    DynamicFactorMap,
+    MaterialData,
+    SimulatedPoint,
+    default_duty,
+    durability_study,
+    duty_from_mapping,
+    iso_case_carburized,
+    material_from_mapping,
+    stress_factors_from_mapping,
+)
+from solver.errors import SolverInputError
+
+#: Default block duration of the default duty cycle, s (1 h).
+DEFAULT_BLOCK_S = 3600.0
+#: Default required life for the safety factors, h: the vehicle design life of durability.md §4
+#: (gearcalc manual §12.19, "≈ 3000 h").
+DEFAULT_REQUIRED_LIFE_H = 3000.0
+TOOTH_COLUMNS = ("direction", "point", "mesh_frequency_hz", "pair", "time", "force")
+QUASI_STATIC = "quasi_static_force"
+#: Units of the output columns (also in the Parquet metadata).
+UNITS = {
+    "passes_per_block": "1",
+    "cycles_per_block": "1",
+    "max_force_n": "N",
+    "max_stress_pa": "Pa",
+    "static_strength_pa": "Pa",
+    "damage_per_block": "1",
+    "life_blocks": "1",
+    "life_h": "h",
+    "safety_factor": "1 (on stress)",
+    "required_life_h": "h",
+    "stress_factor": "Pa/N (bending) or Pa/N^0.5 (contact)",
+    "sn_knee_stress_pa": "Pa",
+    "block_duration_s": "s",
+    "wear_depth_per_block_m": "m",
+}
+
+
+def _solver_version() -> str:
+    try:
+        return importlib.metadata.version("hypodyn")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def _read_json(path: Path, what: str) -> Any:
+    try:
+        return jsonlib.loads(read_text(path, what))
+    except jsonlib.JSONDecodeError as exc:
+        fail(f"{path}: not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}")
+
+
+def _summary_rows(path: Path) -> dict[tuple[str, int], dict[str, str]]:
+    """The NLTV summary CSV rows by (direction, point), or nothing if there is no such file."""
+    if not path.is_file():
+        return {}
+    with path.open(newline="", encoding="utf-8") as fh:
+        return {(r["direction"], int(r["point"])): r for r in csv.DictReader(fh)}
+
+
+def summary_path(tooth_path: Path) -> Path:
+    """``X.csv`` next to ``X.tooth.parquet``."""
+    name = tooth_path.name
+    stem = name[: -len(".tooth.parquet")] if name.endswith(".tooth.parquet") else tooth_path.stem
+    return tooth_path.with_name(stem + ".csv")
+
+
+def load_points(
+    path: Path, design: Design, torque: float | None
+) -> tuple[list[SimulatedPoint], list[str]]:
+    """Simulated points of a per-tooth Parquet file (with its summary CSV when present), and
+    notes on what had to be assumed."""
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(path)
+    except (OSError, ValueError) as exc:
+        fail(f"cannot read per-tooth results {str(path)!r}: {exc}")
+    missing = [c for c in (*TOOTH_COLUMNS, QUASI_STATIC) if c not in table.column_names]
+    if missing:
+        fail(
+            f"{path}: column {missing[0]!r} missing (write it with `hypodyn nltv --out X.parquet`)"
+        )
+    if table.num_rows == 0:
+        fail(f"{path}: the per-tooth force history is empty (force: no samples)")
+    cols = {c: table.column(c).to_pylist() for c in ("direction", "point", "pair")}
+    arrays = {
+        c: np.asarray(table.column(c), dtype=np.float64)
+        for c in ("mesh_frequency_hz", "time", "force", QUASI_STATIC)
+    }
+    summary = _summary_rows(summary_path(path))
+    notes = [] if summary else [f"no summary {summary_path(path).name}: torque and regime assumed"]
+    groups: dict[tuple[str, int], dict[int, list[int]]] = {}
+    for i, key in enumerate(zip(cols["direction"], cols["point"], strict=True)):
+        groups.setdefault(key, {}).setdefault(cols["pair"][i], []).append(i)
+    points = []
+    for (direction, point), by_pair in groups.items():
+        label = f"{path.name}#{direction}/{point}"
+        row = summary.get((direction, point))
+        force, quasi = _histories(by_pair, arrays)
+        first = next(iter(by_pair.values()))[0]
+        if row is not None:
+            period = int(row.get("period") or 0)
+            if period > 1 and period != len(by_pair):
+                notes.append(
+                    f"{label}: period {period} but {len(by_pair)} tooth histories; every tooth "
+                    "assumed to see the recorded ones"
+                )
+            speed, sim_torque = float(row["pinion_speed_rpm"]), float(row["pinion_torque"])
+        else:
+            speed = 60.0 * float(arrays["mesh_frequency_hz"][first]) / design.teeth.pinion
+            sim_torque = design.operating.pinion_torque if torque is None else torque
+        points.append(
+            SimulatedPoint(
+                label=label,
+                pinion_speed_rpm=speed,
+                pinion_torque=sim_torque,
+                force=force,
+                quasi_static_force=quasi,
+                regime=None if row is None else row.get("regime"),
+                separation_fraction=0.0
+                if row is None
+                else float(row.get("separation_fraction") or 0),
+            )
+        )
+    return points, notes
+
+
+def _histories(
+    by_pair: dict[int, list[int]], arrays: dict[str, np.ndarray]
+) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+    """Force and quasi-static histories per pair, time-ordered, in pair-class order P mod m
+    (m the number of pairs of the point)."""
+    m = len(by_pair)
+    force, quasi = [], []
+    for pair in sorted(by_pair, key=lambda p: (p % m, p)):
+        rows = np.asarray(by_pair[pair])
+        rows = rows[np.argsort(arrays["time"][rows], kind="stable")]
+        force.append(arrays["force"][rows])
+        quasi.append(arrays[QUASI_STATIC][rows])
+    return tuple(force), tuple(quasi)
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def damage_rows(study: DurabilityStudy, provenance: dict[str, str]) -> list[dict[str, Any]]:
+    """One row per member × flank × mode × tooth, units in the names, provenance columns."""
+    wear = {(w.member, w.flank): w for w in study.wear}
+    rows = []
+    block = study.duty.duration
+    for r in study.damage:
+        curve = r.curve
+        for j in range(r.damage.shape[0]):
+            row: dict[str, Any] = {
+                "member": r.member,
+                "flank": r.flank,
+                "mode": r.mode,
+                "tooth": j,
+                "passes_per_block": float(r.passes[j]),
+                "cycles_per_block": float(r.cycles[j]),
+                "max_force_n": float(r.max_force[j]),
+                "max_stress_pa": float(r.max_stress[j]),
+                "static_strength_pa": r.static_strength,
+                "static_ok": bool(r.static_ok[j]),
+                "damage_per_block": float(r.damage[j]),
+                "life_blocks": float(r.life_blocks[j]),
+                "life_h": float(r.life[j]) / 3600.0,
+                "safety_factor": float(r.safety_factor[j]),
+                "required_life_h": r.required_life / 3600.0,
+                "stress_factor": r.factors.factor(r.mode),
+                "stress_factor_source": r.factors.source,
+                "sn_knee_stress_pa": curve.knee_stress,
+                "sn_knee_cycles": curve.knee_cycles,
+                "sn_slope": curve.slope,
+                "sn_slope_below_knee": curve.slope_low,
+                "critical_damage": r.critical_damage,
+                "block_duration_s": block,
+            }
+            if (r.member, r.flank) in wear:
+                row["wear_depth_per_block_m"] = float(wear[(r.member, r.flank)].depth[j])
+            rows.append({**row, **provenance})
+    return rows
+
+
+def write_table(rows: list[dict[str, Any]], path: Path, metadata: dict[str, Any]) -> None:
+    """CSV or Parquet (units and provenance in the schema metadata) by suffix."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix.lower() == ".parquet":
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        table = pa.Table.from_pylist(rows)
+        meta = {k.encode(): jsonlib.dumps(v).encode() for k, v in metadata.items()}
+        pq.write_table(table.replace_schema_metadata(meta), path, compression="zstd")
+        return
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def damage_figure(study: DurabilityStudy) -> Figure:
+    """Damage per block against tooth number, per member, one line per flank and mode."""
+    fig = Figure(figsize=(10, 6), layout="constrained")
+    axes = fig.subplots(2, 1)
+    for ax, member in zip(axes, ("pinion", "gear"), strict=True):
+        for r in study.damage:
+            if r.member != member or not np.any(r.damage > 0.0):
+                continue
+            style = "-o" if r.flank == "drive" else "--s"
+            ax.semilogy(
+                np.arange(r.damage.size), r.damage, style, ms=3, label=f"{r.mode}, {r.flank} flank"
+            )
+        ax.set_title(f"{member} teeth", fontsize=9)
+        ax.set_xlabel("tooth")
+        ax.set_ylabel("Miner damage per block")
+        ax.grid(True, alpha=0.3, which="both")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    fig.suptitle(f"block {study.duty.duration / 3600:g} h, {study.material.name}", fontsize=9)
+    return fig
+
+
+def kv_figure(kv: DynamicFactorMap) -> Figure:
+    """K_v map over speed × torque, or K_v against speed per torque; contact loss marked."""
+    fig = Figure(figsize=(8, 5), layout="constrained")
+    ax = fig.subplots()
+    if kv.is_map:
+        mesh = ax.pcolormesh(
+            kv.pinion_speed_rpm,
+            kv.pinion_torque,
+            kv.dynamic_factor,
+            shading="nearest",
+            cmap="viridis",
+        )
+        fig.colorbar(mesh, ax=ax, label="K_v (peak dynamic / peak quasi-static tooth force)")
+        t, s = np.nonzero(kv.contact_loss | kv.tooth_contact_loss)
+        ax.plot(kv.pinion_speed_rpm[s], kv.pinion_torque[t], "rx", label="contact loss")
+        ax.set_ylabel("pinion torque (N·m)")
+    else:
+        for i, torque in enumerate(kv.pinion_torque):
+            row = kv.dynamic_factor[i]
+            ok = kv.simulated[i]
+            ax.plot(kv.pinion_speed_rpm[ok], row[ok], "-o", ms=3, label=f"{torque:g} N·m")
+            lost = ok & (kv.contact_loss[i] | kv.tooth_contact_loss[i])
+            ax.plot(kv.pinion_speed_rpm[lost], row[lost], "rx", ms=8)
+        ax.set_ylabel("K_v (peak dynamic / peak quasi-static tooth force)")
+    ax.set_xlabel("pinion speed (rpm)")
+    ax.grid(True, alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    return fig
+
+
+def _report(
+    study: DurabilityStudy, out: Path | None, provenance: dict[str, str], notes: Sequence[str]
+) -> dict[str, Any]:
+    worst = []
+    for r in study.damage:
+        j = r.worst_tooth
+        worst.append(
+            {
+                "member": r.member,
+                "flank": r.flank,
+                "mode": r.mode,
+                "tooth": j,
+                "damage_per_block": float(r.damage[j]),
+                "life_h": _finite(float(r.life[j]) / 3600.0),
+                "safety_factor": _finite(float(np.min(r.safety_factor))),
+                "max_stress_pa": float(np.max(r.max_stress)),
+                "static_ok": bool(np.all(r.static_ok > 0.0)),
+            }
+        )
+    kv = study.dynamic_factor
+    return {
+        **provenance,
+        "block_duration_s": study.duty.duration,
+        "required_life_h": study.required_life / 3600.0,
+        "duty": [
+            {
+                "label": p.label,
+                "pinion_torque": p.pinion_torque,
+                "pinion_speed_rpm": p.pinion_speed_rpm,
+                "duration_s": p.duration,
+            }
+            for p in study.duty.points
+        ],
+        "worst": worst,
+        "equivalent_torque": {
+            m: {"exponent": p, "torque": t} for m, (p, t) in study.equivalent_torque.items()
+        },
+        "dynamic_factor": {
+            "pinion_speed_rpm": kv.pinion_speed_rpm.tolist(),
+            "pinion_torque": kv.pinion_torque.tolist(),
+            "kv": [[_finite(x) for x in row] for row in kv.dynamic_factor.tolist()],
+            "contact_loss": kv.contact_loss.tolist(),
+            "tooth_contact_loss": kv.tooth_contact_loss.tolist(),
+        },
+        "notes": list(notes),
+        "out": str(out) if out is not None else None,
+    }
+
+
+def _material(path: Path | None, miner: str | None) -> MaterialData:
+    data = _read_json(path, "material file") if path is not None else {}
+    if miner is not None:
+        data = {**data, **{m: {**data.get(m, {}), "miner": miner} for m in ("bending", "contact")}}
+    try:
+        return material_from_mapping(data, iso_case_carburized())
+    except SolverInputError as exc:
+        fail(f"{path or '--miner'}: {exc}")
+
+
+def durability(
+    results: Annotated[Path, typer.Argument(help="per-tooth histories X.tooth.parquet")],
+    design_file: Annotated[Path, typer.Option("--design", help="design JSON file")],
+    duty_file: Annotated[Path | None, typer.Option("--duty", help="duty cycle JSON")] = None,
+    material_file: Annotated[
+        Path | None, typer.Option("--material", help="S-N material data JSON")
+    ] = None,
+    factors_file: Annotated[
+        Path | None, typer.Option("--stress-factors", help="c_F, c_H per member/flank JSON")
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="damage table (.csv or .parquet)")
+    ] = None,
+    plot: Annotated[Path | None, typer.Option("--plot", help="damage per tooth (PNG)")] = None,
+    kv_plot: Annotated[Path | None, typer.Option("--kv-plot", help="K_v plot (PNG)")] = None,
+    block_duration: Annotated[
+        float, typer.Option("--block-duration", help="block duration for time shares, s")
+    ] = DEFAULT_BLOCK_S,
+    required_life_h: Annotated[
+        float, typer.Option("--required-life-hours", help="life for the safety factors, h")
+    ] = DEFAULT_REQUIRED_LIFE_H,
+    torque: Annotated[
+        float | None, typer.Option("--torque", help="simulated torque without a summary, N·m")
+    ] = None,
+    residue: Annotated[str, typer.Option("--residue", help="half (ASTM) or periodic")] = "half",
+    miner: Annotated[
+        str | None, typer.Option("--miner", help="original, elementary or haibach")
+    ] = None,
+    wear_coefficient: Annotated[
+        float | None, typer.Option("--wear-coefficient", help="Archard k_d, m²/N")
+    ] = None,
+    json: Annotated[bool, typer.Option("--json", help="print a JSON summary")] = False,
+) -> None:
+    """Miner damage, life and safety factors per tooth and flank from `hypodyn nltv` results.
+
+    Without --duty every simulated point gets an equal share of a --block-duration block at its
+    simulated torque. Stresses use the simplified mean-point factors unless --stress-factors
+    gives them; the simulated force already holds the dynamics, so K_v is not applied.
+    """
+    if out is not None and out.suffix.lower() not in (".csv", ".parquet"):
+        fail(f"--out must end in .csv or .parquet, not {out.suffix!r}")
+    if residue not in RESIDUE_MODES:
+        fail(f"--residue must be one of {list(RESIDUE_MODES)}, not {residue!r}")
+    if not (math.isfinite(required_life_h) and required_life_h > 0):
+        fail(f"--required-life-hours must be > 0, not {required_life_h!r}")
+    design = load_design(design_file)
+    points, notes = load_points(results, design, torque)
+    material = _material(material_file, miner)
+    try:
+        factors = stress_factors_from_mapping(
+            _read_json(factors_file, "stress factors") if factors_file else {}, design
+        )
+        duty = (
+            duty_from_mapping(
+                _read_json(duty_file, "duty cycle"), points, block_duration=block_duration
+            )
+            if duty_file is not None
+            else default_duty(points, block_duration)
+        )
+        study = durability_study(
+            design,
+            points,
+            duty,
+            material=material,
+            stress_factors=factors,
+            required_life=required_life_h * 3600.0,
+            residue=residue,
+            wear_coefficient=wear_coefficient,
+        )
+    except SolverInputError as exc:
+        fail(str(exc))
+    provenance = {
+        "force_history_file": str(results),
+        "points": ";".join(p.label for p in duty.points),
+        "solver_version": _solver_version(),
+        "material": material.name,
+        "counting": f"rainflow {importlib.metadata.version('rainflow')} ASTM E1049 3-point, "
+        f"residue={residue}",
+    }
+    if out is not None:
+        metadata = {
+            "units": UNITS,
+            "provenance": provenance,
+            "material": asdict(material),
+            "notes": notes,
+        }
+        write_table(damage_rows(study, provenance), out, metadata)
+        err_console.print(f"wrote {out}", highlight=False)
+    report = _report(study, out, provenance, notes)
+    if json:
+        print_json(report)
+    else:
+        err_console.print_json(data=report)
+    if plot is not None:
+        save_figure(damage_figure(study), plot)
+    if kv_plot is not None:
+        save_figure(kv_figure(study.dynamic_factor), kv_plot)
