@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict
@@ -23,6 +24,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from service.cli.ltca import summary as ltca_load_case_summary
+from service.cli.reports import mesh_rows
 from service.db.arrays import load_array, store_array
 from service.db.models import (
     ArrayBlob,
@@ -37,6 +39,7 @@ from service.db.models import (
 from service.schemas.results import POINT_NUMERIC_COLUMNS, PointFilter
 from solver.design import Design as DesignModel
 from solver.ltca.data import LtcaData
+from solver.mesh_params import MeshTable
 from solver.synthesis import SynthesisOptions
 
 T = TypeVar("T")
@@ -203,6 +206,33 @@ def synthesis_options_hash(options: SynthesisOptions) -> str:
     """SHA-256 (hex) of the options as sorted JSON: part of the mesh-parameter cache key."""
     text = json.dumps(asdict(options), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def _finite(value: Any) -> Any:
+    """``value`` with arrays as nested lists and non-finite floats as None (JSON has no NaN)."""
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind == "f":
+            return np.where(np.isfinite(value), value, None).tolist()
+        return value.tolist()
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
+
+
+def mesh_parameters_body(table: MeshTable) -> dict[str, Any]:
+    """The cached (and returned) form of a mesh table: model, torque (N·m), contact ratio,
+    options, per-interface rows (``mesh_rows``) and per-roll arrays; JSON-safe."""
+    per_roll = {name: getattr(table, name) for name in (
+        "roll_angles", "force", "stiffness", "te_loaded", "te_unloaded", "in_contact",
+        "mesh_point", "line_of_action", "dropped_couple", "h_pinion", "h_gear",
+        "te_angular_loaded")}
+    return _finite({"model": table.kind, "pinion_torque": table.pinion_torque,
+                    "contact_ratio": table.contact_ratio, "options": table.options,
+                    "interfaces": mesh_rows(table), "per_roll": per_roll})
 
 
 def _mesh_parameters(session: Session, dataset_id: uuid.UUID, model: str, pinion_torque: float,

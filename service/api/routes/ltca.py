@@ -3,28 +3,25 @@ parameters synthesized from them."""
 
 from __future__ import annotations
 
-import math
 import uuid
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
-import numpy as np
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response, status
 from starlette.datastructures import UploadFile
 
 from service import repository
 from service.api.deps import CurrentProject, Limit, Offset, SessionDep, SettingsDep
 from service.api.errors import not_found, problem, too_large, unprocessable
-from service.cli.reports import mesh_rows
 from service.db.models import LtcaDataset
 from service.db.session import write_session
+from service.repository import mesh_parameters_body as mesh_body
 from service.schemas.common import Page
 from service.schemas.ltca import LtcaDatasetRead, MeshModel, MeshParametersRead
 from solver.design import parse_design
 from solver.errors import LtcaFormatError, SolverInputError
 from solver.ltca.data import LtcaData
 from solver.ltca.format import loads, loads_csv, loads_json
-from solver.mesh_params import MeshTable
 from solver.synthesis import SynthesisOptions, synthesize
 
 router = APIRouter(tags=["ltca"])
@@ -161,32 +158,6 @@ def list_ltca(design_id: uuid.UUID, session: SessionDep, project: CurrentProject
 def get_ltca(dataset_id: uuid.UUID, session: SessionDep, project: CurrentProject
              ) -> LtcaDatasetRead:
     return LtcaDatasetRead.model_validate(_dataset_or_404(session, project, dataset_id))
-
-
-def _finite(value: Any) -> Any:
-    """``value`` with arrays as nested lists and non-finite floats as None (JSON has no NaN)."""
-    if isinstance(value, np.ndarray):
-        if value.dtype.kind == "f":
-            return np.where(np.isfinite(value), value, None).tolist()
-        return value.tolist()
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    return value
-
-
-def mesh_body(table: MeshTable) -> dict[str, Any]:
-    """The stored/returned form of a mesh table (all but the dataset id)."""
-    per_roll = {name: getattr(table, name) for name in (
-        "roll_angles", "force", "stiffness", "te_loaded", "te_unloaded", "in_contact",
-        "mesh_point", "line_of_action", "dropped_couple", "h_pinion", "h_gear",
-        "te_angular_loaded")}
-    return _finite({"model": table.kind, "pinion_torque": table.pinion_torque,
-                    "contact_ratio": table.contact_ratio, "options": table.options,
-                    "interfaces": mesh_rows(table), "per_roll": per_roll})
 
 
 @router.get(
