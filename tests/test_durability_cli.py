@@ -148,3 +148,20 @@ def test_durability_names_a_negative_time_share(run: tuple[Path, Path]) -> None:
     duty.write_text(json.dumps({"points": [{"point": 1, "time_share": -1}]}), encoding="utf-8")
     code, _, err = _durability(str(tooth), "--design", str(design), "--duty", str(duty))
     assert code == 2 and "duty.points[0].time_share" in err
+
+
+def test_durability_without_a_summary_assumes_speed_and_torque(run: tuple[Path, Path]) -> None:
+    import shutil
+
+    design, tooth = run
+    alone = tooth.parent / "alone"
+    alone.mkdir(exist_ok=True)
+    copy = alone / "res.tooth.parquet"
+    shutil.copy(tooth, copy)
+    code, out, err = _durability(str(copy), "--design", str(design), "--json", "--torque", "300")
+    assert code == 0, err
+    report = json.loads(out)
+    assert report["notes"] and "no summary" in report["notes"][0]
+    speeds = [p["pinion_speed_rpm"] for p in report["duty"]]
+    np.testing.assert_allclose(speeds, np.array([500.0, 1750.0, 3000.0]) * 60 / 11, rtol=1e-12)
+    assert not any(report["dynamic_factor"]["contact_loss"][0])

@@ -93,13 +93,12 @@ def summary_path(tooth_path: Path) -> Path:
     return tooth_path.with_name(stem + ".csv")
 
 
-def load_points(
-    path: Path, design: Design, torque: float | None
-) -> tuple[list[SimulatedPoint], list[str]]:
-    """Simulated points of a per-tooth Parquet file (with its summary CSV when present), and
-    notes on what had to be assumed."""
+def _read_tooth_table(path: Path) -> Any:
+    """The per-tooth Parquet table, after checking it exists, has the columns and has rows."""
     import pyarrow.parquet as pq
 
+    if not path.is_file():
+        fail(f"cannot read per-tooth results {str(path)!r}: no such file")
     try:
         table = pq.read_table(path)
     except (OSError, ValueError) as exc:
@@ -111,6 +110,15 @@ def load_points(
         )
     if table.num_rows == 0:
         fail(f"{path}: the per-tooth force history is empty (force: no samples)")
+    return table
+
+
+def load_points(
+    path: Path, design: Design, torque: float | None
+) -> tuple[list[SimulatedPoint], list[str]]:
+    """Simulated points of a per-tooth Parquet file (with its summary CSV when present), and
+    notes on what had to be assumed."""
+    table = _read_tooth_table(path)
     cols = {c: table.column(c).to_pylist() for c in ("direction", "point", "pair")}
     arrays = {
         c: np.asarray(table.column(c), dtype=np.float64)
@@ -124,31 +132,29 @@ def load_points(
     points = []
     for (direction, point), by_pair in groups.items():
         label = f"{path.name}#{direction}/{point}"
-        row = summary.get((direction, point))
         force, quasi = _histories(by_pair, arrays)
-        first = next(iter(by_pair.values()))[0]
-        if row is not None:
-            period = int(row.get("period") or 0)
-            if period > 1 and period != len(by_pair):
-                notes.append(
-                    f"{label}: period {period} but {len(by_pair)} tooth histories; every tooth "
-                    "assumed to see the recorded ones"
-                )
-            speed, sim_torque = float(row["pinion_speed_rpm"]), float(row["pinion_torque"])
-        else:
+        row = summary.get((direction, point))
+        if row is None:
+            first = next(iter(by_pair.values()))[0]
             speed = 60.0 * float(arrays["mesh_frequency_hz"][first]) / design.teeth.pinion
             sim_torque = design.operating.pinion_torque if torque is None else torque
+            points.append(SimulatedPoint(label, speed, sim_torque, force, quasi))
+            continue
+        period = int(row.get("period") or 0)
+        if period > 1 and period != len(by_pair):
+            notes.append(
+                f"{label}: period {period} but {len(by_pair)} tooth histories; every tooth "
+                "assumed to see the recorded ones"
+            )
         points.append(
             SimulatedPoint(
                 label=label,
-                pinion_speed_rpm=speed,
-                pinion_torque=sim_torque,
+                pinion_speed_rpm=float(row["pinion_speed_rpm"]),
+                pinion_torque=float(row["pinion_torque"]),
                 force=force,
                 quasi_static_force=quasi,
-                regime=None if row is None else row.get("regime"),
-                separation_fraction=0.0
-                if row is None
-                else float(row.get("separation_fraction") or 0),
+                regime=row.get("regime"),
+                separation_fraction=float(row.get("separation_fraction") or 0.0),
             )
         )
     return points, notes
@@ -170,6 +176,7 @@ def _histories(
 
 
 def _finite(x: float) -> float | None:
+    """``x``, or ``None`` where it is not finite (JSON has no infinity)."""
     return float(x) if math.isfinite(x) else None
 
 
