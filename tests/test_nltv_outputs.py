@@ -392,7 +392,8 @@ def test_outputs_reject_a_recording_that_does_not_fit(
     with pytest.raises(SolverInputError, match="must start at a mesh-cycle start"):
         time_histories(system, shifted)
     multi_system = multi_point[0]
-    with pytest.raises(SolverInputError, match=r"steady.force: shape \((\d+), 1\) does not match the system, expected \(\1, 4\)"):
+    mismatch = r"steady.force: shape \((\d+), 1\) does not match the system, expected \(\1, 4\)"
+    with pytest.raises(SolverInputError, match=mismatch):
         summarize(multi_system, steady)
     empty = _truncated(steady, 0)
     with pytest.raises(SolverInputError, match="the recording is empty"):
