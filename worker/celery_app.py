@@ -1,0 +1,136 @@
+"""The Celery application of hypodyn workers, built from :class:`~service.settings.Settings`.
+
+Start a worker with ``celery -A worker.celery_app worker -Q sweeps`` (or ``hypodyn worker``),
+one pool per queue in production: ``mesh`` for short work, ``sweeps`` for sweep chunks.
+Every setting below answers an item of service.md §4/§6; the reasons are next to them.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any, ClassVar
+
+from celery import Celery, bootsteps
+from celery.signals import worker_process_init
+from kombu import Queue
+
+from service.db.session import reset_engines
+from service.dispatch import TASK_QUEUES, reaper_loop
+from service.settings import Settings
+
+#: Soft and hard task time limits as fractions of the visibility timeout: the soft limit lets a
+#: chunk fail cleanly, the hard one kills it, both before Redis would redeliver it (§4.1).
+SOFT_LIMIT_FRACTION = 0.75
+HARD_LIMIT_FRACTION = 0.9
+#: A pool child past this resident size is replaced after its task (numpy fragments memory).
+MAX_MEMORY_PER_CHILD_KIB = 2 * 1024 * 1024
+#: Warm-shutdown grace before a cold shutdown (≈ the orchestrator's SIGTERM grace period).
+SOFT_SHUTDOWN_TIMEOUT_S = 30.0
+
+
+def time_limits(visibility_timeout_s: float) -> tuple[float, float]:
+    """(soft, hard) task time limits, s: soft < hard < visibility timeout."""
+    return (SOFT_LIMIT_FRACTION * visibility_timeout_s,
+            HARD_LIMIT_FRACTION * visibility_timeout_s)
+
+
+def app_settings(app: Celery) -> Settings:
+    """The Settings an app was made from."""
+    settings = getattr(app, "hypodyn_settings", None)
+    return settings if isinstance(settings, Settings) else Settings()
+
+
+def celery_config(settings: Settings) -> dict[str, Any]:
+    """The Celery configuration for ``settings`` (plain data, for inspection and tests)."""
+    vt = settings.visibility_timeout_s
+    soft, hard = time_limits(vt)
+    return {
+        # Late ack: a task that was running when its worker died is delivered again. Our jobs
+        # are idempotent (lease + unique rows), so a rerun is harmless (§4.1, §4.3).
+        "task_acks_late": True,
+        # A killed pool child (SIGKILL, OOM) requeues its task too; the attempt cap in our
+        # database (max_attempts → failed_resource) stops the message loop (§4.1).
+        "task_reject_on_worker_lost": True,
+        # Reserve one task per process, and only when a process is free (Redis, ≥ 5.6):
+        # nothing ages in a prefetch buffer towards the visibility timeout (§4.2).
+        "worker_prefetch_multiplier": 1,
+        "worker_disable_prefetch": True,
+        # Short mesh work and long sweep chunks on separate queues and worker pools (§4.2).
+        "task_queues": tuple(Queue(q) for q in sorted(set(TASK_QUEUES.values()))),
+        "task_default_queue": TASK_QUEUES["hypodyn.run_chunk"],
+        "task_routes": {name: {"queue": q} for name, q in TASK_QUEUES.items()},
+        # Redis redelivers an unacked message after the visibility timeout; it must exceed
+        # the longest task, in all three places (the shortest wins, §4.1). Abandoned messages
+        # are looked for every tenth of it (kombu's default sweep is every 100 s).
+        "broker_transport_options": {"visibility_timeout": vt,
+                                     "unacked_restore_interval": max(1, min(60, vt // 10)),
+                                     "unacked_restore_throttle": 1},
+        "result_backend_transport_options": {"visibility_timeout": vt},
+        "visibility_timeout": vt,
+        "task_soft_time_limit": soft,
+        "task_time_limit": hard,
+        # A task running when the broker connection drops is cancelled (and redelivered),
+        # not left running while a copy runs elsewhere (§4.1).
+        "worker_cancel_long_running_tasks_on_connection_loss": True,
+        "worker_soft_shutdown_timeout": SOFT_SHUTDOWN_TIMEOUT_S,
+        "worker_max_memory_per_child": MAX_MEMORY_PER_CHILD_KIB,
+        # Our database is the store of record; nobody reads Celery results (§4.5).
+        "task_ignore_result": True,
+        "result_backend": None,
+        "task_serializer": "json",
+        "result_serializer": "json",
+        "accept_content": ["json"],
+        "result_accept_content": ["json"],
+        "broker_connection_retry_on_startup": True,
+        "enable_utc": True,
+        "timezone": "UTC",
+    }
+
+
+class ReaperStep(bootsteps.StartStopStep):
+    """The reaper in the worker's main process: a thread started after the pool, stopped with
+    the worker. Every worker runs one; concurrent passes are safe (rows re-checked locked)."""
+
+    requires: ClassVar[tuple[str, ...]] = ("celery.worker.components:Pool",)
+
+    def __init__(self, parent: Any, **kwargs: Any) -> None:
+        super().__init__(parent, **kwargs)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self, parent: Any) -> None:
+        settings = app_settings(parent.app)
+        if settings.broker_url is None:
+            return
+        self._thread = threading.Thread(target=reaper_loop, args=(settings, self._stop),
+                                        name="hypodyn-reaper", daemon=True)
+        self._thread.start()
+
+    def stop(self, parent: Any) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10)
+
+    def terminate(self, parent: Any) -> None:
+        self.stop(parent)
+
+
+def make_celery(settings: Settings, *, set_as_current: bool = True) -> Celery:
+    """A Celery app for ``settings`` (broker ``settings.broker_url``; ``memory://`` when unset,
+    so importing works in embedded mode), with the hypodyn tasks and the reaper step."""
+    app = Celery("hypodyn", broker=settings.broker_url or "memory://",
+                 include=["worker.tasks"], set_as_current=set_as_current)
+    app.conf.update(celery_config(settings))
+    app.hypodyn_settings = settings  # type: ignore[attr-defined]
+    app.steps["worker"].add(ReaperStep)
+    return app
+
+
+@worker_process_init.connect
+def _fresh_engines(**_: Any) -> None:
+    """Engines must not cross fork(): a pool child forgets those of its parent (§4.6)."""
+    reset_engines()
+
+
+#: The app of ``celery -A worker.celery_app worker``, from the environment (HYPODYN_*).
+app = make_celery(Settings())
