@@ -74,6 +74,16 @@ def point_record(point: RunPoint, run: Run) -> dict[str, Any]:
     return row
 
 
+def api_point_record(row: Mapping[str, Any]) -> dict[str, Any]:
+    """The export row of a point as the API returns it (``GET /studies/{id}/points``)."""
+    record: dict[str, Any] = {"run_id": row["run_id"], "run_index": row["run_index"],
+                              "run_state": None}
+    record.update({PARAM_PREFIX + k: v for k, v in row["parameters"].items()})
+    record.update({c: row[c] for c in POINT_COLUMNS})
+    record["extra"] = json.dumps(row["extra"], separators=(",", ":"))
+    return record
+
+
 def point_units() -> dict[str, str]:
     """Unit of each summary column ("" for text and counts)."""
     units = {c: unit for c, (unit, _) in POINT_NUMERIC_COLUMNS.items()}

@@ -37,6 +37,7 @@ app.command("nltv")(nltv)
 # service commands: API/admin/client (service/cli/server.py) and workers/studies
 # (service/cli/worker.py) register themselves below, one line each.
 app.command("durability")(__import__("service.cli.durability", fromlist=["_"]).durability)
+__import__("service.cli.server", fromlist=["_"]).register(app)
 
 DesignArg = Annotated[Path, typer.Argument(help="design JSON file (SI units)")]
 LtcaOpt = Annotated[Path | None, typer.Option("--ltca", help="LTCA file, neutral format")]
