@@ -45,7 +45,7 @@ from solver.synthesis import SynthesisOptions
 T = TypeVar("T")
 
 
-def _count(session: Session, query: Select[Any]) -> int:
+def _count(session: Session, query: Select[*tuple[Any, ...]]) -> int:
     return int(session.scalar(select(func.count()).select_from(query.order_by(None).subquery()))
                or 0)
 
@@ -211,9 +211,11 @@ def synthesis_options_hash(options: SynthesisOptions) -> str:
 def _finite(value: Any) -> Any:
     """``value`` with arrays as nested lists and non-finite floats as None (JSON has no NaN)."""
     if isinstance(value, np.ndarray):
-        if value.dtype.kind == "f":
-            return np.where(np.isfinite(value), value, None).tolist()
-        return value.tolist()
+        if value.dtype.kind != "f":
+            return value.tolist()
+        out = value.astype(object)
+        out[~np.isfinite(value)] = None
+        return out.tolist()
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
@@ -230,9 +232,11 @@ def mesh_parameters_body(table: MeshTable) -> dict[str, Any]:
         "roll_angles", "force", "stiffness", "te_loaded", "te_unloaded", "in_contact",
         "mesh_point", "line_of_action", "dropped_couple", "h_pinion", "h_gear",
         "te_angular_loaded")}
-    return _finite({"model": table.kind, "pinion_torque": table.pinion_torque,
-                    "contact_ratio": table.contact_ratio, "options": table.options,
-                    "interfaces": mesh_rows(table), "per_roll": per_roll})
+    body: dict[str, Any] = _finite({
+        "model": table.kind, "pinion_torque": table.pinion_torque,
+        "contact_ratio": table.contact_ratio, "options": table.options,
+        "interfaces": mesh_rows(table), "per_roll": per_roll})
+    return body
 
 
 def _mesh_parameters(session: Session, dataset_id: uuid.UUID, model: str, pinion_torque: float,

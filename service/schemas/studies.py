@@ -30,6 +30,8 @@ class StudyProgress(OutputModel):
     cancelled: int = 0
     points_done: int = Field(default=0, description="operating points computed")
     points_total: int = Field(default=0, description="operating points in all runs")
+    chunks_done: int = Field(default=0, description="sweep chunks computed")
+    chunks_total: int = Field(default=0, description="sweep chunks in all runs")
 
 
 class StudyCreated(OutputModel):

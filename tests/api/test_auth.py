@@ -8,8 +8,8 @@ from sqlalchemy import select
 from service.auth import hash_token
 from service.db.models import Token
 from service.db.session import write_session
-from tests.api.conftest import Api, row_counts
 from tests.api.factories import design_body, insert_results, ltca_csv
+from tests.api.support import Api, row_counts
 
 UNAUTHORIZED = {"detail": "missing or invalid bearer token"}
 

@@ -9,8 +9,8 @@ from fastapi.testclient import TestClient
 
 from service.repository import canonical_design_json, design_hash
 from solver.reference import reference_design
-from tests.api.conftest import Api, row_counts
 from tests.api.factories import design_body
+from tests.api.support import Api, row_counts
 
 
 def test_create_then_repost_returns_the_same_resource(api: Api) -> None:

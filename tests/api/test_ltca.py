@@ -9,8 +9,8 @@ from typing import Any
 import anyio
 
 from service.api.middleware import MULTIPART_ALLOWANCE
-from tests.api.conftest import UPLOAD_LIMIT, Api, row_counts
 from tests.api.factories import design_body, ltca_csv, ltca_json
+from tests.api.support import UPLOAD_LIMIT, Api, row_counts
 
 CSV = {"Content-Type": "text/csv"}
 TOO_LARGE = {"detail": f"upload too large: the limit is {UPLOAD_LIMIT} bytes"}
@@ -135,7 +135,8 @@ def test_a_chunked_upload_is_cut_off_while_streaming(api: Api) -> None:
              "server": ("testserver", 80), "client": ("testclient", 1),
              "headers": [(b"authorization", f"Bearer {api.tenant_a.token}".encode()),
                          (b"content-type", b"text/csv")]}
-    anyio.run(api.a.app, scope, receive, send)
+    app: Any = api.a.app
+    anyio.run(app, scope, receive, send)
     assert sent[0]["status"] == 413
     assert json.loads(sent[1]["body"]) == TOO_LARGE
     assert received <= UPLOAD_LIMIT + MULTIPART_ALLOWANCE + len(chunk)

@@ -7,13 +7,13 @@ import io
 import json
 from dataclasses import dataclass
 
-import pyarrow.csv as pa_csv
-import pyarrow.parquet as pq
+import pyarrow.csv as pa_csv  # type: ignore[import-untyped]
+import pyarrow.parquet as pq  # type: ignore[import-untyped]
 import pytest
 
 from service.export import hypodyn_version
-from tests.api.conftest import Api
 from tests.api.factories import design_body, insert_results
+from tests.api.support import Api
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

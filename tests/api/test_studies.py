@@ -12,8 +12,8 @@ from sqlalchemy import update
 
 from service.db.models import Run, Study
 from service.db.session import write_session
-from tests.api.conftest import Api, row_counts
 from tests.api.factories import design_body, ltca_csv
+from tests.api.support import Api, row_counts
 
 pytestmark = pytest.mark.skipif(
     importlib.util.find_spec("service.studies") is None

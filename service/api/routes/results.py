@@ -6,7 +6,7 @@ from __future__ import annotations
 import io
 import uuid
 from collections.abc import Sequence
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Response
 from matplotlib.figure import Figure
@@ -42,7 +42,8 @@ router = APIRouter()
 _FILTER_HELP = ("`column op value` on the summary table, SI units, op one of > >= < <= = !=; "
                 "repeat for AND, e.g. dte_peak_to_peak>2e-6")
 Filters = Annotated[list[str] | None, Query(description=_FILTER_HELP)]
-PNG = {200: {"content": {"image/png": {}}, "description": "a PNG image"}}
+PNG: dict[int | str, dict[str, Any]] = {
+    200: {"content": {"image/png": {}}, "description": "a PNG image"}}
 
 
 def _filters(texts: Sequence[str], param: str) -> list[PointFilter]:
