@@ -69,4 +69,6 @@ def current_project(
 CurrentProject = Annotated[Project, Depends(current_project)]
 
 Limit = Annotated[int, Query(ge=1, le=1000, description="page size, items")]
-Offset = Annotated[int, Query(ge=0, description="items to skip")]
+#: Largest id-like integer accepted in a query (fits the 32-bit INTEGER columns of PostgreSQL).
+MAX_INT32 = 2**31 - 1
+Offset = Annotated[int, Query(ge=0, le=MAX_INT32, description="items to skip")]

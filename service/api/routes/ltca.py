@@ -9,6 +9,7 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response, status
 from starlette.datastructures import UploadFile
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service import repository
 from service.api.deps import CurrentProject, Limit, Offset, SessionDep, SettingsDep
@@ -55,7 +56,12 @@ async def read_upload(request: Request, settings: SettingsDep) -> Upload:
     ``settings.max_upload_bytes`` (the stream itself is cut off by BodyLimitMiddleware)."""
     media = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if media == "multipart/form-data":
-        form = await request.form(max_files=1, max_fields=0)
+        try:
+            form = await request.form(max_files=1, max_fields=0)
+        except StarletteHTTPException as exc:  # Starlette's 400: malformed or overfull form
+            if exc.status_code != status.HTTP_400_BAD_REQUEST:
+                raise
+            raise unprocessable([problem("body", f"multipart upload: {exc.detail}")]) from None
         file = form.get("file")
         if not isinstance(file, UploadFile):
             raise unprocessable([problem("file", "multipart upload needs a file field 'file'")])

@@ -13,7 +13,7 @@ from matplotlib.figure import Figure
 from sqlalchemy.orm import Session
 
 from service import repository
-from service.api.deps import CurrentProject, Limit, Offset, SessionDep
+from service.api.deps import MAX_INT32, CurrentProject, Limit, Offset, SessionDep
 from service.api.errors import not_found, problem, unprocessable
 from service.db.models import Design, Project, Run, RunPoint, Study
 from service.export import (
@@ -147,8 +147,9 @@ def tooth_histories(run_id: uuid.UUID, session: SessionDep, project: CurrentProj
 
 
 Direction = Annotated[str, Query(max_length=16, description="sweep direction of the point")]
-PointIndex = Annotated[int, Query(alias="point", ge=0, description="operating point index")]
-Pair = Annotated[int, Query(description="physical tooth-pair label")]
+PointIndex = Annotated[int, Query(alias="point", ge=0, le=MAX_INT32,
+                                  description="operating point index")]
+Pair = Annotated[int, Query(ge=-MAX_INT32, le=MAX_INT32, description="physical tooth-pair label")]
 
 
 @router.get("/runs/{run_id}/tooth-history", tags=["results"],
