@@ -112,8 +112,7 @@ class HypodynClient:
 
     def health(self) -> dict[str, Any]:
         """The open /health report (mode, database reachability)."""
-        response = httpx.get(self.base_url + "/health", timeout=self._http.timeout)
-        result: dict[str, Any] = response.json()
+        result: dict[str, Any] = self._http.get(self.base_url + "/health").json()
         return result
 
     # -- designs and LTCA ---------------------------------------------------------------------
