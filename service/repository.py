@@ -380,7 +380,7 @@ def list_tooth_histories(*, session: Session, run: Run) -> list[tuple[ToothHisto
              .join(ArrayBlob, ToothHistory.blob_id == ArrayBlob.id)
              .where(ToothHistory.run_id == run.id)
              .order_by(ToothHistory.direction, ToothHistory.point_index, ToothHistory.pair))
-    return [(h, int(shape[0])) for h, shape in session.execute(query).tuples()]
+    return [(h, int(shape[0])) for h, shape in session.execute(query)]
 
 
 def get_tooth_history(*, session: Session, run: Run, direction: str, point_index: int,
