@@ -8,9 +8,10 @@ in-process thread pool running the same job functions the Celery tasks call.
 
 The reaper (:func:`reap_stale_runs`) requeues running runs whose lease-holding worker stopped
 beating, from their checkpoint, and re-dispatches outbox rows nobody sent. It runs every
-``reaper_interval_s`` in a thread of the embedded pool and, in distributed mode, in a thread
-of every Celery worker's main process (``worker.celery_app.ReaperStep``): any number of
-reapers may run at once, each transition re-checks the rows under their locks.
+``reaper_interval_s``: in a thread of the embedded pool, and in distributed mode in the main
+process of every Celery worker, on the worker's event-loop timer
+(``worker.celery_app.ReaperStep``; not a thread, so no lock is held across the pool's fork).
+Any number of reapers may run at once: each transition re-checks its rows under their locks.
 """
 
 from __future__ import annotations
@@ -203,9 +204,12 @@ def run_job(settings: Settings, task: str, kwargs: dict[str, Any], attempt: int 
         from worker import jobs
 
         if task == RUN_CHUNK_TASK:
-            return jobs.execute_chunk(settings, kwargs["run_id"], kwargs["chunk"],
-                                      attempt=attempt)
-        return jobs.synthesize_mesh(settings, **kwargs)
+            outcome = jobs.execute_chunk(settings, kwargs["run_id"], kwargs["chunk"],
+                                         attempt=attempt)
+        else:
+            outcome = jobs.synthesize_mesh(settings, **kwargs)
+        log.info("%s %s: %s", task, kwargs, outcome)
+        return outcome
     except Exception as exc:
         log.exception("%s %s failed", task, kwargs)
         if task == RUN_CHUNK_TASK:

@@ -7,16 +7,19 @@ Every setting below answers an item of service.md §4/§6; the reasons are next 
 
 from __future__ import annotations
 
-import threading
+import logging
+import weakref
 from typing import Any, ClassVar
 
 from celery import Celery, bootsteps
 from celery.signals import worker_process_init
-from kombu import Queue
+from kombu.entity import Exchange, Queue
 
 from service.db.session import reset_engines
-from service.dispatch import TASK_QUEUES, reaper_loop
+from service.dispatch import TASK_QUEUES, reap_stale_runs
 from service.settings import Settings
+
+log = logging.getLogger(__name__)
 
 #: Soft and hard task time limits as fractions of the visibility timeout: the soft limit lets a
 #: chunk fail cleanly, the hard one kills it, both before Redis would redeliver it (§4.1).
@@ -34,10 +37,18 @@ def time_limits(visibility_timeout_s: float) -> tuple[float, float]:
             HARD_LIMIT_FRACTION * visibility_timeout_s)
 
 
+_app_settings: weakref.WeakKeyDictionary[Celery, Settings] = weakref.WeakKeyDictionary()
+
+
+def _queue(name: str) -> Queue:
+    """A queue with its own direct exchange and routing key (no default-exchange sharing)."""
+    return Queue(name, Exchange(name, type="direct"),  # type: ignore[no-untyped-call]
+                 routing_key=name)
+
+
 def app_settings(app: Celery) -> Settings:
-    """The Settings an app was made from."""
-    settings = getattr(app, "hypodyn_settings", None)
-    return settings if isinstance(settings, Settings) else Settings()
+    """The Settings an app was made from (from the environment for a foreign app)."""
+    return _app_settings.get(app) or Settings()
 
 
 def celery_config(settings: Settings) -> dict[str, Any]:
@@ -56,7 +67,7 @@ def celery_config(settings: Settings) -> dict[str, Any]:
         "worker_prefetch_multiplier": 1,
         "worker_disable_prefetch": True,
         # Short mesh work and long sweep chunks on separate queues and worker pools (§4.2).
-        "task_queues": tuple(Queue(q) for q in sorted(set(TASK_QUEUES.values()))),
+        "task_queues": tuple(_queue(q) for q in sorted(set(TASK_QUEUES.values()))),
         "task_default_queue": TASK_QUEUES["hypodyn.run_chunk"],
         "task_routes": {name: {"queue": q} for name, q in TASK_QUEUES.items()},
         # Redis redelivers an unacked message after the visibility timeout; it must exceed
@@ -88,31 +99,38 @@ def celery_config(settings: Settings) -> dict[str, Any]:
 
 
 class ReaperStep(bootsteps.StartStopStep):
-    """The reaper in the worker's main process: a thread started after the pool, stopped with
-    the worker. Every worker runs one; concurrent passes are safe (rows re-checked locked)."""
+    """The reaper in the worker's main process, on the worker's timer: with the prefork pool
+    that is the event loop's timer, so a pass never runs while the pool forks a child. (A
+    reaper *thread* caught holding the psycopg import lock at fork() left the replacement
+    child deadlocked on its first import.) Every worker runs one; concurrent passes are safe,
+    each transition re-checks its rows under their locks."""
 
-    requires: ClassVar[tuple[str, ...]] = ("celery.worker.components:Pool",)
+    requires: ClassVar[tuple[str, ...]] = ("celery.worker.components:Timer",)
 
     def __init__(self, parent: Any, **kwargs: Any) -> None:
         super().__init__(parent, **kwargs)
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._entry: Any = None
 
     def start(self, parent: Any) -> None:
         settings = app_settings(parent.app)
-        if settings.broker_url is None:
-            return
-        self._thread = threading.Thread(target=reaper_loop, args=(settings, self._stop),
-                                        name="hypodyn-reaper", daemon=True)
-        self._thread.start()
+        if settings.broker_url is not None:
+            self._entry = parent.timer.call_repeatedly(settings.reaper_interval_s, _reap,
+                                                       (settings,))
 
     def stop(self, parent: Any) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=10)
+        if self._entry is not None:
+            self._entry.cancel()
+            self._entry = None
 
     def terminate(self, parent: Any) -> None:
         self.stop(parent)
+
+
+def _reap(settings: Settings) -> None:
+    try:
+        reap_stale_runs(settings)
+    except Exception:  # the next pass tries again
+        log.warning("reaper: pass failed", exc_info=True)
 
 
 def make_celery(settings: Settings, *, set_as_current: bool = True) -> Celery:
@@ -121,7 +139,7 @@ def make_celery(settings: Settings, *, set_as_current: bool = True) -> Celery:
     app = Celery("hypodyn", broker=settings.broker_url or "memory://",
                  include=["worker.tasks"], set_as_current=set_as_current)
     app.conf.update(celery_config(settings))
-    app.hypodyn_settings = settings  # type: ignore[attr-defined]
+    _app_settings[app] = settings
     app.steps["worker"].add(ReaperStep)
     return app
 

@@ -444,7 +444,7 @@ def _store_points(session: Session, run_id: uuid.UUID, rows: list[PointRow]) -> 
     if not rows:
         return
     existing = set(session.execute(select(models.RunPoint.direction, models.RunPoint.point_index)
-                                   .where(models.RunPoint.run_id == run_id)).tuples())
+                                   .where(models.RunPoint.run_id == run_id)).all())
     for row in rows:
         if (row.direction, row.index) in existing:
             continue
@@ -473,12 +473,13 @@ def _run_summary(session: Session, run: models.Run, chunk: ChunkResult) -> dict[
         return {v: values.count(v) for v in sorted(set(values))}
 
     factors = [p.dynamic_factor for p in points if math.isfinite(p.dynamic_factor)]
-    return _finite({**(chunk.summary or {}), "points": len(points),
+    summary: dict[str, Any] = _finite({**(chunk.summary or {}), "points": len(points),
                     "statuses": count([p.status for p in points]),
                     "regimes": count([p.regime for p in points]),
                     "max_dte_rms_m": max((p.dte_rms for p in points), default=None),
                     "max_dynamic_factor": max(factors, default=None),
                     "tooth_histories": int(n_histories or 0)})
+    return summary
 
 
 def _commit_chunk(session: Session, claim: Claim, result: ChunkResult) -> str:
@@ -555,7 +556,6 @@ def execute_chunk(settings: Settings, run_id: str | uuid.UUID, chunk: int,
         outcome, claim = _claim(session, settings, run_uuid, chunk, attempt)
         session.commit()
         if claim is None:
-            log.info("run %s chunk %d: %s", run_uuid, chunk, outcome)
             return outcome
         try:
             with Heartbeat(settings, run_uuid):
@@ -582,7 +582,6 @@ def synthesize_mesh(settings: Settings, dataset_id: str | uuid.UUID, model: str,
     """Synthesize and cache a dataset's mesh parameters (idempotent: the cache row's unique
     key decides). Returns ``"cached"``, ``"exists"`` or ``"skipped: …"``."""
     from service import repository
-    from service.api.routes.ltca import mesh_body
 
     options = SynthesisOptions()
     options_hash = repository.synthesis_options_hash(options)
@@ -600,7 +599,8 @@ def synthesize_mesh(settings: Settings, dataset_id: str | uuid.UUID, model: str,
                            pinion_torque=torque, options=options)
         repository.save_mesh_parameters(session=session, dataset_id=dataset.id, model=model,
                                         pinion_torque=table.pinion_torque,
-                                        options_hash=options_hash, body=mesh_body(table))
+                                        options_hash=options_hash,
+                                        body=repository.mesh_parameters_body(table))
     log.info("dataset %s: %s-point mesh at %g N·m cached", dataset_id, model,
              table.pinion_torque)
     return "cached"

@@ -1,7 +1,7 @@
 """Celery tasks: thin. They take ids, delegate to :mod:`worker.jobs` and record what the jobs
 could not (style.md §4, §6 item 13). Results stay in our database; nothing is returned to
 Celery. A database outage (``OperationalError``) is retried with backoff; any other error ends
-the run ``failed`` with the message."""
+the run ``failed`` with the message (the soft time limit included)."""
 
 from __future__ import annotations
 
@@ -17,8 +17,11 @@ from worker.celery_app import app, app_settings
 
 log = logging.getLogger(__name__)
 
+#: A database outage is retried with backoff (≤ 60 s apart) until the database is back: it is
+#: the store of record, no task can progress without it, and a task given up before its claim
+#: would leave its run waiting for a message that no longer exists.
 RETRY: dict[str, Any] = {"autoretry_for": (OperationalError,), "retry_backoff": True,
-                         "retry_backoff_max": 60, "max_retries": 3}
+                         "retry_backoff_max": 60, "max_retries": None}
 
 
 @app.task(name=RUN_CHUNK_TASK, bind=True, **RETRY)
