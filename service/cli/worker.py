@@ -1,0 +1,226 @@
+"""``hypodyn worker`` (a Celery worker) and ``hypodyn study run`` (a study run locally)."""
+
+from __future__ import annotations
+
+import tempfile
+import time
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+
+from service.cli.common import console, err_console, fail, load_design, print_json, read_text
+
+if TYPE_CHECKING:
+    from service.db.models import Run
+    from service.settings import Settings
+    from service.studies import StudySpec
+    from solver.design import Design
+
+study_app = typer.Typer(help="Parameter studies.", no_args_is_help=True)
+
+#: Seconds between progress polls of ``hypodyn study run``.
+POLL_S = 0.2
+#: Project of studies run with ``hypodyn study run``.
+LOCAL_PROJECT = "local"
+
+
+def worker(
+    queues: Annotated[str, typer.Option("--queues", "-Q", help="queues to consume")] = (
+        "mesh,sweeps"),
+    concurrency: Annotated[int | None, typer.Option(
+        "--concurrency", "-c", help="pool processes (default: the CPU count)")] = None,
+    loglevel: Annotated[str, typer.Option("--loglevel", "-l", help="log level")] = "INFO",
+) -> None:
+    """Start a Celery worker (HYPODYN_BROKER_URL, HYPODYN_DATABASE_URL from the environment).
+
+    Run one worker per queue in production: ``-Q mesh`` for short work, ``-Q sweeps`` for
+    sweep chunks. Each worker also runs the reaper of stale runs.
+    """
+    from service.dispatch import TASK_QUEUES
+    from service.settings import Settings
+
+    if Settings().broker_url is None:
+        fail("HYPODYN_BROKER_URL is not set: a worker needs a broker (redis://…); without one "
+             "hypodyn runs studies in its embedded pool")
+    names = [q.strip() for q in queues.split(",") if q.strip()]
+    unknown = sorted(set(names) - set(TASK_QUEUES.values()))
+    if not names or unknown:
+        fail(f"--queues: unknown queue(s) {', '.join(unknown) or '(none given)'}; "
+             f"known: {', '.join(sorted(set(TASK_QUEUES.values())))}")
+    from worker.celery_app import app
+
+    argv = ["worker", f"--queues={','.join(names)}", f"--loglevel={loglevel}"]
+    if concurrency is not None:
+        argv.append(f"--concurrency={concurrency}")
+    app.worker_main(argv)
+
+
+@contextmanager
+def _data_dir(path: Path | None) -> Iterator[Path]:
+    if path is not None:
+        yield path
+        return
+    with tempfile.TemporaryDirectory(prefix="hypodyn-study-") as tmp:
+        yield Path(tmp)
+
+
+def _result_rows(runs: list[Run], kind: str) -> list[dict[str, Any]]:
+    rows = []
+    for run in runs:
+        row: dict[str, Any] = {"run": run.index, **run.parameters, "state": run.state,
+                               "attempts": run.attempts,
+                               "points": f"{run.points_done}/{run.points_total}"}
+        s = run.summary or {}
+        if kind == "nltv":
+            row["max DTE rms (µm)"] = (None if s.get("max_dte_rms_m") is None
+                                       else round(s["max_dte_rms_m"] * 1e6, 4))
+            row["max K_v"] = s.get("max_dynamic_factor")
+            row["regimes"] = ", ".join(f"{k} {v}" for k, v in s.get("regimes", {}).items())
+        elif kind == "lti":
+            row["peak DTE at (Hz)"] = s.get("peak_angular_dte_hz")
+            row["peak force (N)"] = s.get("peak_net_force_n")
+        else:
+            f = [x for x in s.get("natural_frequencies_hz", []) if x > 0][:3]
+            row["f1..f3 (Hz)"] = " ".join(f"{x:.1f}" for x in f)
+        row["error"] = run.error[:80]
+        rows.append(row)
+    if not any(r["error"] for r in rows):
+        for r in rows:
+            del r["error"]
+    return rows
+
+
+def _print_table(rows: list[dict[str, Any]], title: str) -> None:
+    from rich.table import Table
+
+    table = Table(title=title)
+    for col in rows[0]:
+        table.add_column(str(col), justify="left" if col in ("state", "error") else "right",
+                         overflow="fold")
+    for row in rows:
+        table.add_row(*("" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))
+                        for v in row.values()))
+    console.print(table)
+
+
+def prepare_database(settings: Settings) -> None:
+    """Create or upgrade the schema: the migrations when present, else ``create_all``."""
+    try:
+        from service.db.migrations import upgrade_database
+    except ImportError:
+        from service.db.models import Base
+        from service.db.session import engine_for
+
+        Base.metadata.create_all(engine_for(settings))
+        return
+    upgrade_database(settings)
+
+
+def _submit(settings: Settings, design: Design, spec: StudySpec) -> uuid.UUID:
+    """Add the study to project "local" of the embedded database and commit; its id."""
+    from sqlalchemy import select
+
+    from service import repository
+    from service.db import models
+    from service.db.session import write_session
+    from service.studies import submit_study
+
+    with write_session(settings) as session:
+        project = session.scalars(select(models.Project).where(
+            models.Project.name == LOCAL_PROJECT)).one_or_none()
+        if project is None:
+            project = models.Project(name=LOCAL_PROJECT)
+            session.add(project)
+            session.flush()
+        row, _ = repository.get_or_create_design(session=session, project_id=project.id,
+                                                 design=design)
+        study = submit_study(session, project_id=project.id, design=row, spec=spec,
+                             chunk_points=settings.sweep_chunk_points)
+        return study.id
+
+
+def _follow(settings: Settings, study_id: uuid.UUID) -> None:
+    """Progress bars of runs and points until the study is terminal."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from service.db import models
+    from service.db.session import session_factory
+    from service.studies import study_progress
+
+    with Progress("[progress.description]{task.description}", BarColumn(),
+                  MofNCompleteColumn(), TimeElapsedColumn(), console=err_console,
+                  transient=True) as bar:
+        runs_bar = bar.add_task("runs", total=None)
+        points_bar = bar.add_task("points", total=None)
+        while True:
+            with session_factory(settings)() as session:
+                study = session.get_one(models.Study, study_id)
+                p = study_progress(session, study)
+            bar.update(runs_bar, total=p["runs_total"],
+                       completed=p["runs_total"] - p["queued"] - p["running"])
+            bar.update(points_bar, total=p["points_total"], completed=p["points_done"])
+            if study.state in ("completed", "failed", "cancelled"):
+                return
+            time.sleep(POLL_S)
+
+
+@study_app.command("run")
+def run_study(
+    study_file: Annotated[Path, typer.Argument(help="study specification (JSON)")],
+    design_file: Annotated[Path | None, typer.Option(
+        "--design", help="design JSON file (default: the reference design)")] = None,
+    data_dir: Annotated[Path | None, typer.Option(
+        "--data-dir", help="keep the SQLite database here (default: a temporary folder)")] = None,
+    workers: Annotated[int, typer.Option("--workers", min=1, help="threads of the pool")] = 2,
+    json: Annotated[bool, typer.Option("--json", help="print the result rows as JSON")] = False,
+) -> None:
+    """Run a study locally in embedded mode (SQLite, in-process pool): progress bars of runs
+    and points, then the table of runs. Exit 1 if the study did not complete."""
+    from pydantic import ValidationError
+
+    from service.db import models
+    from service.db.session import session_factory
+    from service.dispatch import start_embedded_pool, stop_embedded_pool
+    from service.settings import Settings
+    from service.studies import StudySpec, StudySpecError, spec_error_text
+    from solver.reference import reference_design
+
+    try:
+        spec = StudySpec.model_validate_json(read_text(study_file, "study file"))
+    except ValidationError as exc:
+        fail(f"{study_file}: invalid study:\n{spec_error_text(exc)}")
+    design = load_design(design_file) if design_file is not None else reference_design()
+    with _data_dir(data_dir) as folder:
+        settings = Settings(data_dir=folder, database_url=None, broker_url=None,
+                            embedded_workers=workers)
+        prepare_database(settings)
+        try:
+            study_id = _submit(settings, design, spec)
+        except StudySpecError as exc:
+            fail(f"{study_file}: {exc}")
+        start_embedded_pool(settings)
+        try:
+            _follow(settings, study_id)
+        finally:
+            stop_embedded_pool()
+        with session_factory(settings)() as session:
+            study = session.get_one(models.Study, study_id)
+            rows, state = _result_rows(list(study.runs), spec.analysis.kind), study.state
+    if json:
+        print_json({"state": state, "runs": rows})
+    else:
+        _print_table(rows, f"study {spec.name or study_file.stem}: {state}")
+        err_console.print(f"{len(rows)} runs, study {state}"
+                          + ("" if data_dir else " (temporary database, removed)"))
+    if state != "completed":
+        raise typer.Exit(1)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``worker`` and ``study`` to the ``hypodyn`` command line."""
+    app.command("worker")(worker)
+    app.add_typer(study_app, name="study")
