@@ -38,6 +38,7 @@ app.command("nltv")(nltv)
 # (service/cli/worker.py) register themselves below, one line each.
 app.command("durability")(__import__("service.cli.durability", fromlist=["_"]).durability)
 __import__("service.cli.server", fromlist=["_"]).register(app)
+__import__("service.cli.worker", fromlist=["_"]).register(app)
 
 DesignArg = Annotated[Path, typer.Argument(help="design JSON file (SI units)")]
 LtcaOpt = Annotated[Path | None, typer.Option("--ltca", help="LTCA file, neutral format")]
