@@ -1,0 +1,237 @@
+"""Real Celery: two ``celery -A worker.celery_app worker`` processes on Redis (DB 3) and the
+PostgreSQL test database. A study submitted through the outbox completes; SIGKILL of a whole
+worker, or of one prefork pool child, in the middle of a sweep still leaves every point
+stored exactly once with bounded attempts. No eager mode, no mocks."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+import redis
+from worker_helpers import (
+    Submit,
+    assert_exactly_once,
+    nltv_spec,
+    project_root,
+    runs_of,
+    wait_for_study,
+)
+
+from service.settings import Settings
+from worker.celery_app import celery_config, make_celery, time_limits
+
+REDIS_URL = "redis://127.0.0.1:6379/3"
+#: Test timings: heartbeat and visibility timeout short enough to watch recovery happen.
+WORKER_ENV = {"HYPODYN_SWEEP_CHUNK_POINTS": "2", "HYPODYN_HEARTBEAT_TIMEOUT_S": "2",
+              "HYPODYN_REAPER_INTERVAL_S": "0.5", "HYPODYN_VISIBILITY_TIMEOUT_S": "8",
+              "HYPODYN_MAX_ATTEMPTS": "3"}
+START_TIMEOUT_S = 60.0
+STOP_TIMEOUT_S = 10.0
+
+
+def test_configuration_follows_the_reliability_checklist() -> None:
+    settings = Settings(broker_url=REDIS_URL, visibility_timeout_s=600)
+    conf = celery_config(settings)
+    assert conf["task_acks_late"] and conf["task_reject_on_worker_lost"]
+    assert conf["worker_prefetch_multiplier"] == 1 and conf["worker_disable_prefetch"]
+    assert conf["worker_cancel_long_running_tasks_on_connection_loss"]
+    assert conf["task_ignore_result"] and conf["accept_content"] == ["json"]
+    assert conf["broker_connection_retry_on_startup"]
+    assert conf["worker_max_memory_per_child"] > 0
+    for where in (conf["broker_transport_options"], conf["result_backend_transport_options"]):
+        assert where["visibility_timeout"] == 600
+    assert conf["visibility_timeout"] == 600
+    assert conf["task_soft_time_limit"] < conf["task_time_limit"] < 600
+    assert time_limits(8) == (6.0, 7.2)
+    assert conf["task_routes"] == {"hypodyn.synthesize_mesh": {"queue": "mesh"},
+                                   "hypodyn.run_chunk": {"queue": "sweeps"}}
+    app = make_celery(settings, set_as_current=False)
+    assert {(q.name, q.exchange.name, q.routing_key) for q in app.conf.task_queues} == {
+        ("mesh", "mesh", "mesh"), ("sweeps", "sweeps", "sweeps")}
+
+
+def _redis() -> redis.Redis:
+    client = redis.Redis.from_url(REDIS_URL, socket_connect_timeout=2)
+    try:
+        client.ping()
+    except redis.exceptions.ConnectionError:
+        pytest.skip(f"Redis not reachable at {REDIS_URL}")
+    return client
+
+
+@dataclass
+class Worker:
+    name: str
+    process: subprocess.Popen[bytes]
+    log: Path
+
+    @property
+    def pid(self) -> int:
+        return self.process.pid
+
+    def children(self) -> list[int]:
+        path = Path(f"/proc/{self.pid}/task/{self.pid}/children")
+        return [int(p) for p in path.read_text().split()] if path.exists() else []
+
+    def log_text(self) -> str:
+        return self.log.read_text(errors="replace") if self.log.exists() else ""
+
+
+def _start(name: str, tmp: Path, settings: Settings) -> Worker:
+    env = {**os.environ, **WORKER_ENV, "HYPODYN_BROKER_URL": REDIS_URL,
+           "HYPODYN_DATABASE_URL": settings.database, "HYPODYN_DATA_DIR": str(tmp)}
+    log = tmp / f"{name}.log"
+    with log.open("wb") as out:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "celery", "-A", "worker.celery_app", "worker",
+             "-Q", "sweeps,mesh", "-c", "1", "-n", f"{name}@%h", "--loglevel=INFO",
+             "--without-gossip", "--without-mingle", "--without-heartbeat"],
+            cwd=project_root(), env=env, stdout=out, stderr=subprocess.STDOUT,
+            start_new_session=True)  # its own process group: the worker and its pool
+    return Worker(name, process, log)
+
+
+def _stop(worker: Worker) -> None:
+    """Warm shutdown, SIGKILL of the whole group after STOP_TIMEOUT_S."""
+    try:
+        os.killpg(worker.pid, signal.SIGTERM)
+        worker.process.wait(timeout=STOP_TIMEOUT_S)
+    except (ProcessLookupError, subprocess.TimeoutExpired):
+        pass
+    try:
+        os.killpg(worker.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    worker.process.wait(timeout=STOP_TIMEOUT_S)
+
+
+@pytest.fixture()
+def workers(pg_db: Settings, tmp_path: Path) -> Iterator[tuple[Settings, list[Worker]]]:
+    """Two running workers, and Settings to submit with (distributed mode)."""
+    _redis().flushdb()
+    settings = pg_db.model_copy(update={"broker_url": REDIS_URL, "visibility_timeout_s": 8,
+                                        "heartbeat_timeout_s": 2.0, "max_attempts": 3})
+    started = [_start(f"w{i}", tmp_path, settings) for i in (1, 2)]
+    try:
+        deadline = time.monotonic() + START_TIMEOUT_S
+        for w in started:
+            while "ready." not in w.log_text():
+                assert w.process.poll() is None, w.log_text()[-3000:]
+                assert time.monotonic() < deadline, w.log_text()[-3000:]
+                time.sleep(0.1)
+        yield settings, started
+    finally:
+        for w in started:
+            _stop(w)
+        assert all(w.process.poll() is not None for w in started)
+        _redis().flushdb()
+
+
+def _leased(settings: Settings, study_id: uuid.UUID) -> dict[int, tuple[uuid.UUID, int]]:
+    """pid of the lease holder → (run, chunk), for the chunks being computed."""
+    out = {}
+    for run in runs_of(settings, study_id):
+        lease: dict[str, Any] | None = (run.checkpoint or {}).get("lease")
+        if run.state == "running" and lease:
+            pid = int(str(lease["worker"]).split(":")[1].split("/")[0])
+            out[pid] = (run.id, int(lease["chunk"]))
+    return out
+
+
+def _wait_for_lease(settings: Settings, study_id: uuid.UUID, pids: set[int],
+                    min_chunk: int = 2) -> tuple[int, uuid.UUID]:
+    """(pid, run) of a chunk ≥ ``min_chunk`` in flight in one of ``pids``: mid-sweep."""
+    deadline = time.monotonic() + 30
+    while True:
+        held = {pid: run for pid, (run, chunk) in _leased(settings, study_id).items()
+                if pid in pids and chunk >= min_chunk}
+        if held:
+            pid = sorted(held)[0]
+            return pid, held[pid]
+        assert time.monotonic() < deadline, "no chunk in flight"
+        time.sleep(0.005)
+
+
+def _assert_attempts_bounded(settings: Settings, study_id: uuid.UUID) -> list[int]:
+    attempts = [r.attempts for r in runs_of(settings, study_id)]
+    assert all(1 <= a <= settings.max_attempts for a in attempts), attempts
+    return attempts
+
+
+def _drained(client: redis.Redis, timeout: float) -> None:
+    """Wait until no message is unacked or queued (a restored one was consumed and acked)."""
+    deadline = time.monotonic() + timeout
+    while client.hlen("unacked") or client.llen("sweeps"):
+        assert time.monotonic() < deadline, "messages left in Redis"
+        time.sleep(0.2)
+
+
+def test_study_completes_on_two_real_workers(workers: tuple[Settings, list[Worker]],
+                                             submit: Submit) -> None:
+    settings, _ = workers
+    t0 = time.monotonic()
+    study_id = submit(settings, nltv_spec(n_runs=8, n=4))
+    assert wait_for_study(settings, study_id, timeout=60) == "completed"
+    print(f"\n8 runs x 4 points on 2 workers: {time.monotonic() - t0:.1f} s")
+    assert_exactly_once(settings, study_id, points_per_run=4)
+    assert _assert_attempts_bounded(settings, study_id) == [1] * 8
+    hosts = {r.worker.split("/")[0] for r in runs_of(settings, study_id)}
+    assert len(hosts) == 2, hosts  # both workers took runs
+    _drained(_redis(), timeout=5)
+
+
+def test_sigkill_of_a_whole_worker_mid_sweep(workers: tuple[Settings, list[Worker]],
+                                             submit: Submit) -> None:
+    settings, (w1, w2) = workers
+    study_id = submit(settings, nltv_spec(n_runs=8, n=16))
+    pid, run_id = _wait_for_lease(settings, study_id, set(w1.children()))
+    before = {r.id: r.chunks_done for r in runs_of(settings, study_id)}
+    t_kill = time.monotonic()
+    os.kill(w1.pid, signal.SIGKILL)  # the worker, and with it (as in a container) its pool
+    os.kill(pid, signal.SIGKILL)
+    w1.process.wait(timeout=STOP_TIMEOUT_S)
+    assert 2 <= before[run_id] < 8  # mid-sweep: 8 chunks per run
+    assert wait_for_study(settings, study_id, timeout=90) == "completed"
+    recovery = time.monotonic() - t_kill
+    assert_exactly_once(settings, study_id, points_per_run=16)
+    attempts = _assert_attempts_bounded(settings, study_id)
+    (killed,) = [r for r in runs_of(settings, study_id) if r.id == run_id]
+    assert killed.attempts == 2  # requeued once by the reaper of the surviving worker
+    assert f"run {run_id}: worker " in w2.log_text() and "requeued, attempt 2" in w2.log_text()
+    print(f"\nwhole-worker SIGKILL: completed {recovery:.1f} s after the kill, "
+          f"attempts {attempts}")
+    # the killed worker's unacked message comes back after the visibility timeout, and is
+    # skipped as done or stale: still exactly once
+    _drained(_redis(), timeout=30)
+    assert_exactly_once(settings, study_id, points_per_run=16)
+    assert "skipped:" in w2.log_text()
+
+
+def test_sigkill_of_a_prefork_child_mid_sweep(workers: tuple[Settings, list[Worker]],
+                                              submit: Submit) -> None:
+    settings, (w1, w2) = workers
+    study_id = submit(settings, nltv_spec(n_runs=8, n=16))
+    children = set(w1.children()) | set(w2.children())
+    pid, run_id = _wait_for_lease(settings, study_id, children)
+    t_kill = time.monotonic()
+    os.kill(pid, signal.SIGKILL)
+    assert wait_for_study(settings, study_id, timeout=90) == "completed"
+    recovery = time.monotonic() - t_kill
+    assert_exactly_once(settings, study_id, points_per_run=16)
+    attempts = _assert_attempts_bounded(settings, study_id)
+    (killed,) = [r for r in runs_of(settings, study_id) if r.id == run_id]
+    assert killed.attempts == 2  # redelivered (reject_on_worker_lost), detected by the lease
+    assert all(w.process.poll() is None for w in (w1, w2))  # the pools replaced the child
+    print(f"\nprefork child SIGKILL: completed {recovery:.1f} s after the kill, "
+          f"attempts {attempts}")
+    _drained(_redis(), timeout=10)
