@@ -21,12 +21,14 @@ import redis
 from worker_helpers import (
     Submit,
     assert_exactly_once,
+    count,
     nltv_spec,
     project_root,
     runs_of,
     wait_for_study,
 )
 
+from service.db import models
 from service.settings import Settings
 from worker.celery_app import celery_config, make_celery, time_limits
 
@@ -234,4 +236,34 @@ def test_sigkill_of_a_prefork_child_mid_sweep(workers: tuple[Settings, list[Work
     assert all(w.process.poll() is None for w in (w1, w2))  # the pools replaced the child
     print(f"\nprefork child SIGKILL: completed {recovery:.1f} s after the kill, "
           f"attempts {attempts}")
+    _drained(_redis(), timeout=10)
+
+
+def test_a_chunk_that_keeps_killing_its_worker_ends_failed_resource(
+        workers: tuple[Settings, list[Worker]], submit: Submit) -> None:
+    """The message loop of reject_on_worker_lost (an OOM-killed chunk comes back forever) is
+    cut by the attempt cap in our database (service.md §4.1)."""
+    settings, started = workers
+    body = nltv_spec(n_runs=1, n=40)
+    body["space"] = {}
+    study_id = submit(settings, body)
+    (run,) = runs_of(settings, study_id)
+    killed: list[str] = []
+    deadline = time.monotonic() + 60
+    while len(killed) < settings.max_attempts:
+        assert time.monotonic() < deadline, killed
+        (current,) = runs_of(settings, study_id)
+        lease = (current.checkpoint or {}).get("lease")
+        if lease and lease["token"] not in killed:
+            pid = int(str(lease["worker"]).split(":")[1].split("/")[0])
+            if any(pid in w.children() for w in started):
+                os.kill(pid, signal.SIGKILL)
+                killed.append(lease["token"])
+        time.sleep(0.005)
+    assert wait_for_study(settings, study_id, timeout=30) == "failed"
+    (run,) = runs_of(settings, study_id)
+    assert (run.state, run.attempts) == ("failed_resource", settings.max_attempts)
+    assert "max_attempts=3 (killed or out of memory?)" in run.error
+    assert count(settings, models.RunPoint, run_id=run.id) == run.points_done < run.points_total
+    assert all(w.process.poll() is None for w in started)
     _drained(_redis(), timeout=10)
