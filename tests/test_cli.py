@@ -165,6 +165,10 @@ def test_installed_demo_runs_end_to_end(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr
     summary = json.loads((tmp_path / "summary.json").read_text(encoding="utf-8"))
     assert summary["loaded_contact_ratio"]["300"] > summary["loaded_contact_ratio"]["50"]
+    # the demo's parameter study ran through the embedded service path: 3 runs, all succeeded
+    study = summary["study"]
+    assert study["state"] == "completed"
+    assert [r["state"] for r in study["runs"]] == ["succeeded"] * 3
     for name in (
         "mesh-parameters.png",
         "frequency-response.png",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -12,6 +13,7 @@ from rich.table import Table
 
 from service.cli.common import console, err_console, save_figure
 from service.cli.reports import frequency_table_csv, mesh_rows, modes_payload
+from solver.design import Design
 from solver.linear import campbell, compare_models, frequency_response, modes
 from solver.ltca.builtin import generate_ltca
 from solver.ltca.format import dumps_csv
@@ -74,6 +76,8 @@ def run_demo(out: Path, as_json: bool = False) -> dict[str, Any]:
         for k, fr in frf.items():
             mean = single.mean() if k == "single-point" else multi.mean()
             (out / f"lti-{k}.csv").write_text(frequency_table_csv(fr, mean), encoding="utf-8")
+        status.update("parameter study (embedded service: SQLite and the in-process pool)")
+    study_rows, study_state = _torque_study(design, out)
     summary = {
         "design": design.name,
         "loaded_contact_ratio": {
@@ -94,6 +98,7 @@ def run_demo(out: Path, as_json: bool = False) -> dict[str, Any]:
             "max_net_force_difference": comparison.max_net_force_difference,
             "stiffness_matrix_difference_relative": comparison.stiffness_difference_relative,
         },
+        "study": {"state": study_state, "runs": study_rows},
         "elapsed_s": time.perf_counter() - start,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
@@ -102,6 +107,29 @@ def run_demo(out: Path, as_json: bool = False) -> dict[str, Any]:
     else:
         _print(summary, modal)
     return summary
+
+
+#: The demo's parameter study: the reference design's NLTV response at three pinion torques.
+DEMO_STUDY = {
+    "name": "demo: multi-point NLTV at three torques",
+    "mesh": {"kind": "builtin", "model": "multi"},
+    "analysis": {"kind": "nltv", "record_cycles": 8,
+                 "sweep": {"start_hz": 500.0, "stop_hz": 4500.0, "n": 9,
+                           "mode": "independent", "direction": "both"}},
+    "space": {"kind": "list", "parameters": {"operating.pinion_torque": [50.0, 150.0, 300.0]}},
+}
+
+
+def _torque_study(design: Design, out: Path) -> tuple[list[dict[str, Any]], str]:
+    """Run DEMO_STUDY through the embedded service path (database in out/study-db)."""
+    from service.cli.worker import run_local_study
+    from service.studies import StudySpec
+
+    spec = StudySpec.model_validate(DEMO_STUDY)
+    db = out / "study-db"
+    if db.exists():
+        shutil.rmtree(db)
+    return run_local_study(spec, design, db, workers=2)
 
 
 def _print(summary: dict[str, Any], modal: dict[str, Any]) -> None:
@@ -149,4 +177,8 @@ def _print(summary: dict[str, Any], modal: dict[str, Any]) -> None:
         f"stiffness-matrix difference {d['stiffness_matrix_difference_relative']:.1%}",
         highlight=False,
     )
+    from service.cli.worker import _print_table
+
+    study = summary["study"]
+    _print_table(study["runs"], f"{DEMO_STUDY['name']}: {study['state']}")
     console.print(f"done in {summary['elapsed_s']:.1f} s", highlight=False)

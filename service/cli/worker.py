@@ -168,6 +168,36 @@ def _follow(settings: Settings, study_id: uuid.UUID) -> None:
             time.sleep(POLL_S)
 
 
+def run_local_study(spec: StudySpec, design: Design, data_dir: Path | None = None,
+                    workers: int = 2) -> tuple[list[dict[str, Any]], str]:
+    """Run ``spec`` on ``design`` in embedded mode (SQLite in ``data_dir`` or a temporary
+    folder, the in-process pool) with progress bars; the result rows and the study state.
+
+    Raises
+    ------
+    StudySpecError
+        If the spec does not fit the design (nothing is written).
+    """
+    from service.db import models
+    from service.db.session import session_factory
+    from service.dispatch import start_embedded_pool, stop_embedded_pool
+    from service.settings import Settings
+
+    with _data_dir(data_dir) as folder:
+        settings = Settings(data_dir=folder, database_url=None, broker_url=None,
+                            embedded_workers=workers)
+        prepare_database(settings)
+        study_id = _submit(settings, design, spec)
+        start_embedded_pool(settings)
+        try:
+            _follow(settings, study_id)
+        finally:
+            stop_embedded_pool()
+        with session_factory(settings)() as session:
+            study = session.get_one(models.Study, study_id)
+            return _result_rows(list(study.runs), spec.analysis.kind), study.state
+
+
 @study_app.command("run")
 def run_study(
     study_file: Annotated[Path, typer.Argument(help="study specification (JSON)")],
@@ -182,10 +212,6 @@ def run_study(
     and points, then the table of runs. Exit 1 if the study did not complete."""
     from pydantic import ValidationError
 
-    from service.db import models
-    from service.db.session import session_factory
-    from service.dispatch import start_embedded_pool, stop_embedded_pool
-    from service.settings import Settings
     from service.studies import StudySpec, StudySpecError, spec_error_text
     from solver.reference import reference_design
 
@@ -194,22 +220,10 @@ def run_study(
     except ValidationError as exc:
         fail(f"{study_file}: invalid study:\n{spec_error_text(exc)}")
     design = load_design(design_file) if design_file is not None else reference_design()
-    with _data_dir(data_dir) as folder:
-        settings = Settings(data_dir=folder, database_url=None, broker_url=None,
-                            embedded_workers=workers)
-        prepare_database(settings)
-        try:
-            study_id = _submit(settings, design, spec)
-        except StudySpecError as exc:
-            fail(f"{study_file}: {exc}")
-        start_embedded_pool(settings)
-        try:
-            _follow(settings, study_id)
-        finally:
-            stop_embedded_pool()
-        with session_factory(settings)() as session:
-            study = session.get_one(models.Study, study_id)
-            rows, state = _result_rows(list(study.runs), spec.analysis.kind), study.state
+    try:
+        rows, state = run_local_study(spec, design, data_dir, workers)
+    except StudySpecError as exc:
+        fail(f"{study_file}: {exc}")
     if json:
         print_json({"state": state, "runs": rows})
     else:
