@@ -248,12 +248,8 @@ def _claim(session: Session, settings: Settings, run_id: uuid.UUID, chunk: int,
     plan = chunk_plan(spec.analysis, int(cp["chunk_points"]))
     part = plan[chunk]
     design = session.get_one(models.Design, study.design_id)
-    claim_key = (str(study.id), json.dumps(run.parameters, sort_keys=True))
-    with _systems_lock:
-        cached = claim_key in _systems
-    text = None
-    if spec.mesh.kind == "ltca" and not cached:
-        text = _ltca_text(session, spec.mesh.ltca_dataset_id)
+    # read every time (one blob): the cached system may be evicted before the compute phase
+    text = _ltca_text(session, spec.mesh.ltca_dataset_id) if spec.mesh.kind == "ltca" else None
     y0 = cp.get("states", {}).get(part.direction) if part.direction in ("up", "down") else None
     return "claimed", Claim(run_id=run.id, study_id=study.id, chunk=chunk, n_chunks=len(plan),
                             part=part, token=token, spec=spec, design_body=dict(design.body),
