@@ -22,6 +22,7 @@ from worker_helpers import (
     Submit,
     assert_exactly_once,
     count,
+    ltca_dataset,
     nltv_spec,
     project_root,
     runs_of,
@@ -29,6 +30,8 @@ from worker_helpers import (
 )
 
 from service.db import models
+from service.db.session import write_session
+from service.dispatch import enqueue_mesh_synthesis
 from service.settings import Settings
 from worker.celery_app import celery_config, make_celery, time_limits
 
@@ -181,10 +184,17 @@ def _drained(client: redis.Redis, timeout: float) -> None:
 def test_study_completes_on_two_real_workers(workers: tuple[Settings, list[Worker]],
                                              submit: Submit) -> None:
     settings, _ = workers
+    _, _, dataset_id = ltca_dataset(settings)
+    with write_session(settings) as session:  # short work on the mesh queue
+        enqueue_mesh_synthesis(session, dataset_id)
     t0 = time.monotonic()
     study_id = submit(settings, nltv_spec(n_runs=8, n=4))
     assert wait_for_study(settings, study_id, timeout=60) == "completed"
     print(f"\n8 runs x 4 points on 2 workers: {time.monotonic() - t0:.1f} s")
+    deadline = time.monotonic() + 10
+    while not count(settings, models.MeshParameters, dataset_id=dataset_id):
+        assert time.monotonic() < deadline, "mesh parameters never cached"
+        time.sleep(0.05)
     assert_exactly_once(settings, study_id, points_per_run=4)
     assert _assert_attempts_bounded(settings, study_id) == [1] * 8
     hosts = {r.worker.split("/")[0] for r in runs_of(settings, study_id)}

@@ -13,6 +13,7 @@ from worker_helpers import (
     Submit,
     assert_exactly_once,
     count,
+    ltca_dataset,
     nltv_spec,
     runs_of,
     wait_for_study,
@@ -22,7 +23,15 @@ from service.db import models
 from service.db.session import session_factory, write_session
 from service.dispatch import dispatch_pending, start_embedded_pool
 from service.settings import Settings
-from service.studies import StudySpec, cancel_study, resubmit_failed, study_progress, utcnow
+from service.studies import (
+    StudySpec,
+    apply_parameters,
+    cancel_study,
+    resubmit_failed,
+    study_progress,
+    submit_study,
+    utcnow,
+)
 from solver.linear import frequency_response, modes
 from solver.mesh_params import constant_mesh
 from solver.model import build_model
@@ -232,3 +241,42 @@ def test_a_chunk_whose_lease_was_taken_over_is_discarded(db: Settings, submit: S
 
 def test_unknown_or_deleted_runs_are_skipped(sqlite_db: Settings) -> None:
     assert jobs.execute_chunk(sqlite_db, uuid.uuid4(), 0) == "skipped: no such run"
+
+
+def test_an_uploaded_ltca_dataset_is_the_mesh_of_every_run(db: Settings) -> None:
+    project_id, design_id, dataset_id = ltca_dataset(db)
+    body = nltv_spec(n_runs=2, n=3)
+    body["mesh"] = {"kind": "ltca", "ltca_dataset_id": str(dataset_id)}
+    body["space"]["parameters"].pop("operating.pinion_torque")  # one load case, at 300 N·m
+    with write_session(db) as session:
+        study_id = submit_study(session, project_id=project_id,
+                                design=session.get_one(models.Design, design_id),
+                                spec=StudySpec.model_validate(body), chunk_points=2).id
+    start_embedded_pool(db)
+    assert wait_for_study(db, study_id) == "completed"
+    assert_exactly_once(db, study_id, points_per_run=3)
+    run = runs_of(db, study_id)[0]
+    assert run.summary is not None
+    assert run.summary["source"] == f"multi-point from LTCA dataset {dataset_id}"
+    # the same mesh as the built-in LTCA at the same torque
+    builtin = StudySpec.model_validate({**body, "mesh": {"kind": "builtin", "torque": 300.0}})
+    design = apply_parameters(reference_design().model_dump(mode="json"), run.parameters)
+    system = jobs.build_system(design, jobs.build_mesh(design, builtin, None))
+    assert builtin.analysis.sweep is not None
+    direct = sweep(system, builtin.analysis.sweep.frequencies(), mode="independent",
+                   options=NltvOptions(record_cycles=8), workers=1)
+    with session_factory(db)() as session:
+        stored = session.scalars(select(models.RunPoint.dte_rms).where(
+            models.RunPoint.run_id == run.id).order_by(models.RunPoint.point_index)).all()
+    np.testing.assert_allclose(stored, direct.dte_rms["independent"], rtol=1e-9)
+
+
+def test_mesh_synthesis_job_caches_the_parameters_once(db: Settings) -> None:
+    _, _, dataset_id = ltca_dataset(db)
+    assert jobs.synthesize_mesh(db, dataset_id, "multi", None) == "cached"
+    assert jobs.synthesize_mesh(db, dataset_id, "multi", 300.0) == "exists"
+    assert jobs.synthesize_mesh(db, uuid.uuid4(), "multi", None) == "skipped: no such dataset"
+    with session_factory(db)() as session:
+        (row,) = session.scalars(select(models.MeshParameters)).all()
+    assert (row.dataset_id, row.model, row.pinion_torque) == (dataset_id, "multi", 300.0)
+    assert row.body["interfaces"]

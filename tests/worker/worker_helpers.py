@@ -63,6 +63,21 @@ def add_design(settings: Settings) -> tuple[uuid.UUID, uuid.UUID]:
         return project.id, design.id
 
 
+def ltca_dataset(settings: Settings) -> tuple[uuid.UUID, uuid.UUID, uuid.UUID]:
+    """(project, design, dataset): the built-in LTCA of the reference design, uploaded."""
+    from solver.ltca.builtin import generate_ltca
+    from solver.ltca.format import dumps_csv, loads
+
+    project_id, design_id = add_design(settings)
+    text = dumps_csv(generate_ltca(reference_design(), [300.0]))
+    with write_session(settings) as session:
+        row, _ = repository.get_or_create_ltca_dataset(
+            session=session, design=session.get_one(models.Design, design_id),
+            raw=text.encode("utf-8"), data=loads(text, reference_design()), file_format="csv",
+            source_tool="hypodyn built-in", source_version="test", notes="")
+        return project_id, design_id, row.id
+
+
 def nltv_spec(*, n_runs: int = 8, n: int = 4, mode: str = "independent",
               direction: str = "both", mesh: str = "builtin", record_cycles: int = 8,
               start_hz: float = 600.0, stop_hz: float = 3000.0) -> dict[str, Any]:
