@@ -446,7 +446,7 @@ def _store_points(session: Session, run_id: uuid.UUID, rows: list[PointRow]) -> 
             continue
         session.add(models.RunPoint(run_id=run_id, direction=row.direction,
                                     point_index=row.index, mesh_frequency_hz=row.frequency,
-                                    extra=row.extra, **row.columns))
+                                    extra=_finite(row.extra), **_finite(row.columns)))
         for pair, data in row.histories:
             blob = store_array(session, data, units=TOOTH_HISTORY_UNITS)
             session.add(models.ToothHistory(run_id=run_id, direction=row.direction,

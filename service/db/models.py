@@ -171,7 +171,12 @@ class Run(Base):
 
 
 class RunPoint(Base):
-    """One operating point of a run's sweep: the queryable summary table."""
+    """One operating point of a run's sweep: the queryable summary table.
+
+    Summary floats are NULL where the solver's value is not finite (e.g. the dynamic factor
+    of a point whose mean force is zero): SQLite cannot store NaN, and NULL never matches a
+    filter, which is the honest answer for an undefined quantity.
+    """
 
     __tablename__ = "run_points"
     __table_args__ = (UniqueConstraint("run_id", "direction", "point_index"),)
@@ -182,17 +187,17 @@ class RunPoint(Base):
     mesh_frequency_hz: Mapped[float] = mapped_column(Float)
     status: Mapped[str] = mapped_column(String(16))
     period: Mapped[int] = mapped_column(Integer, default=0)
-    dte_rms: Mapped[float] = mapped_column(Float)
-    dte_peak_to_peak: Mapped[float] = mapped_column(Float)
-    angular_dte_rms: Mapped[float] = mapped_column(Float)
-    angular_dte_peak_to_peak: Mapped[float] = mapped_column(Float)
-    mean_force: Mapped[float] = mapped_column(Float)
-    dynamic_force_rms: Mapped[float] = mapped_column(Float)
-    dynamic_force_peak_to_peak: Mapped[float] = mapped_column(Float)
-    dynamic_factor: Mapped[float] = mapped_column(Float)
-    max_pair_force: Mapped[float] = mapped_column(Float)
+    dte_rms: Mapped[float | None] = mapped_column(Float, nullable=True)
+    dte_peak_to_peak: Mapped[float | None] = mapped_column(Float, nullable=True)
+    angular_dte_rms: Mapped[float | None] = mapped_column(Float, nullable=True)
+    angular_dte_peak_to_peak: Mapped[float | None] = mapped_column(Float, nullable=True)
+    mean_force: Mapped[float | None] = mapped_column(Float, nullable=True)
+    dynamic_force_rms: Mapped[float | None] = mapped_column(Float, nullable=True)
+    dynamic_force_peak_to_peak: Mapped[float | None] = mapped_column(Float, nullable=True)
+    dynamic_factor: Mapped[float | None] = mapped_column(Float, nullable=True)
+    max_pair_force: Mapped[float | None] = mapped_column(Float, nullable=True)
     regime: Mapped[str] = mapped_column(String(16))
-    separation_fraction: Mapped[float] = mapped_column(Float)
+    separation_fraction: Mapped[float | None] = mapped_column(Float, nullable=True)
     extra: Mapped[dict[str, Any]] = mapped_column(JSON)           # per-interface arrays, harmonics
 
 
