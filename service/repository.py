@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict
@@ -36,6 +35,7 @@ from service.db.models import (
     Study,
     ToothHistory,
 )
+from service.jsonsafe import json_safe
 from service.schemas.results import POINT_NUMERIC_COLUMNS, PointFilter
 from solver.design import Design as DesignModel
 from solver.ltca.data import LtcaData
@@ -208,23 +208,6 @@ def synthesis_options_hash(options: SynthesisOptions) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
-def _finite(value: Any) -> Any:
-    """``value`` with arrays as nested lists and non-finite floats as None (JSON has no NaN)."""
-    if isinstance(value, np.ndarray):
-        if value.dtype.kind != "f":
-            return value.tolist()
-        out = value.astype(object)
-        out[~np.isfinite(value)] = None
-        return out.tolist()
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    return value
-
-
 def mesh_parameters_body(table: MeshTable) -> dict[str, Any]:
     """The cached (and returned) form of a mesh table: model, torque (N·m), contact ratio,
     options, per-interface rows (``mesh_rows``) and per-roll arrays; JSON-safe."""
@@ -232,7 +215,7 @@ def mesh_parameters_body(table: MeshTable) -> dict[str, Any]:
         "roll_angles", "force", "stiffness", "te_loaded", "te_unloaded", "in_contact",
         "mesh_point", "line_of_action", "dropped_couple", "h_pinion", "h_gear",
         "te_angular_loaded")}
-    body: dict[str, Any] = _finite({
+    body: dict[str, Any] = json_safe({
         "model": table.kind, "pinion_torque": table.pinion_torque,
         "contact_ratio": table.contact_ratio, "options": table.options,
         "interfaces": mesh_rows(table), "per_roll": per_roll})

@@ -42,6 +42,7 @@ from service.cli.reports import modes_payload
 from service.db import models
 from service.db.arrays import store_array
 from service.db.session import write_session
+from service.jsonsafe import json_safe
 from service.settings import Settings
 from service.studies import (
     Chunk,
@@ -89,23 +90,6 @@ SYSTEM_CACHE_SIZE = 16
 def worker_id() -> str:
     """``host:pid/thread`` of the calling process and thread."""
     return f"{socket.gethostname()}:{os.getpid()}/{threading.current_thread().name}"
-
-
-def _finite(value: Any) -> Any:
-    """JSON-safe: numpy to Python, NaN/inf to None (PostgreSQL's json has no NaN)."""
-    if isinstance(value, np.ndarray):
-        return [_finite(v) for v in value.tolist()]
-    if isinstance(value, np.generic):
-        return _finite(value.item())
-    if isinstance(value, complex):
-        return [_finite(value.real), _finite(value.imag)]
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
-    return value
 
 
 # --------------------------------------------------------------------------------------------
@@ -348,7 +332,7 @@ def _nltv_row(system: NltvSystem, direction: str, index: int, steady: SteadyStat
                 row.histories.append((h.pair, data))
         except ValueError as exc:  # recording too short for a whole engagement
             extra["tooth_history_error"] = str(exc)
-    row.extra = _finite(extra)
+    row.extra = json_safe(extra)
     return row
 
 
@@ -375,7 +359,7 @@ def _lti(model: Any, mesh: RunMesh, freqs: FloatArray) -> ChunkResult:
             "max_pair_force": float(np.max(mean_j + pair_force[i])),
             "regime": "single_sided" if loss else "no_impact", "separation_fraction": 0.0,
         }
-        extra = _finite({"interface_dte_amplitude": np.abs(fr.dte[i]),
+        extra = json_safe({"interface_dte_amplitude": np.abs(fr.dte[i]),
                          "interface_force_amplitude": pair_force[i],
                          "pairs": [int(p) for p in mesh.mean.pairs],
                          "regime_basis": "linear prediction: contact loss where |F̂_j| ≥ F̄_j"})
@@ -446,7 +430,7 @@ def _store_points(session: Session, run_id: uuid.UUID, rows: list[PointRow]) -> 
             continue
         session.add(models.RunPoint(run_id=run_id, direction=row.direction,
                                     point_index=row.index, mesh_frequency_hz=row.frequency,
-                                    extra=_finite(row.extra), **_finite(row.columns)))
+                                    extra=json_safe(row.extra), **json_safe(row.columns)))
         for pair, data in row.histories:
             blob = store_array(session, data, units=TOOTH_HISTORY_UNITS)
             session.add(models.ToothHistory(run_id=run_id, direction=row.direction,
@@ -469,7 +453,7 @@ def _run_summary(session: Session, run: models.Run, chunk: ChunkResult) -> dict[
         return {v: values.count(v) for v in sorted(set(values))}
 
     factors = [p.dynamic_factor for p in points if math.isfinite(p.dynamic_factor)]
-    summary: dict[str, Any] = _finite({**(chunk.summary or {}), "points": len(points),
+    summary: dict[str, Any] = json_safe({**(chunk.summary or {}), "points": len(points),
                     "statuses": count([p.status for p in points]),
                     "regimes": count([p.regime for p in points]),
                     "max_dte_rms_m": max((p.dte_rms for p in points), default=None),
