@@ -51,9 +51,8 @@ def scalar_row(summary: PointSummary) -> dict[str, Any]:
 
 
 def _interface_columns(system: NltvSystem, summary: PointSummary) -> dict[str, float]:
-    tables = system.tables(8)
     out: dict[str, float] = {}
-    for j, pair in enumerate(tables.pairs):
+    for j, pair in enumerate(system.model.mesh.pairs):
         out[f"slot_{pair}_force_max"] = float(summary.interface_force_max[j])
         out[f"slot_{pair}_increment_rms"] = float(summary.interface_increment_rms[j])
         out[f"slot_{pair}_dynamic_factor"] = float(summary.interface_dynamic_factor[j])
@@ -121,7 +120,7 @@ def write_parquet(system: NltvSystem, result: SweepResult, path: Path) -> Path:
                 "angular_dte": h.angular_dte,
                 "net_force": h.net_force,
             }
-            for j, pair in enumerate(system.tables(8).pairs):
+            for j, pair in enumerate(system.model.mesh.pairs):
                 cols[f"force_slot_{pair}"] = h.interface_force[:, j]
             hist_tables.append(pa.table(cols))
             tooth = _tooth(system, s)
