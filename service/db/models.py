@@ -227,3 +227,110 @@ class OutboxMessage(Base):
     payload: Mapped[dict[str, Any]] = mapped_column(JSON)
     dispatched_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True),
                                                            nullable=True, index=True)
+
+
+#: States of a durability analysis: queued → running → succeeded | failed (a worker-loss
+#: redelivery or a reaped stale one goes back to queued with ``attempts`` + 1).
+DURABILITY_STATES = ("queued", "running", "succeeded", "failed")
+TERMINAL_DURABILITY_STATES = ("succeeded", "failed")
+
+
+class DurabilityAnalysis(Base):
+    """A durability analysis of one finished run (``scope`` "run") or of a whole study
+    ("study"): a job on a worker, its request and, once succeeded, its results.
+
+    ``spec`` is the validated request (``service.durability.DurabilityRequest``, defaults
+    filled). ``summary`` holds what is not per tooth: equivalent torques with their exponents,
+    the K_v map over torque × speed with its contact-loss masks, the LDD/LRD bins, the worst
+    tooth per Miner variant, member, flank and mode. ``provenance`` names every input: the
+    tooth-history, run and study ids, the solver version, the material data and stress factors
+    used and the resolved duty cycle. ``lease`` is the token of the worker computing it;
+    ``generation`` counts dispatches (stale messages of an older one are skipped).
+    """
+
+    __tablename__ = "durability_analyses"
+    __table_args__ = (Index("ix_durability_analyses_state_heartbeat", "state", "heartbeat_at"),)
+    project_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("projects.id", ondelete="CASCADE"),
+                                                  index=True)
+    study_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"),
+                                                index=True)
+    run_id: Mapped[uuid.UUID | None] = mapped_column(
+        ForeignKey("runs.id", ondelete="CASCADE"), nullable=True, index=True)
+    scope: Mapped[str] = mapped_column(String(8))                 # run | study
+    spec: Mapped[dict[str, Any]] = mapped_column(JSON)
+    state: Mapped[str] = mapped_column(String(16), default="queued")
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    generation: Mapped[int] = mapped_column(Integer, default=1)
+    lease: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    heartbeat_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    worker: Mapped[str] = mapped_column(String(200), default="")
+    error: Mapped[str] = mapped_column(Text, default="")
+    summary: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    provenance: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+
+
+class DurabilityDamage(Base):
+    """Damage, life and safety factor of one tooth, member, flank, failure mode and Miner
+    variant over one duty block (the columns of ``hypodyn durability``'s table, SI units and
+    hours where the name says so).
+
+    NULL stands for infinity where a value is not finite: ``life_blocks``, ``life_h`` and
+    ``safety_factor`` of a flank that is never loaded, ``static_strength_pa`` without a static
+    limit, ``sn_slope_below_knee`` of Miner-original.
+    """
+
+    __tablename__ = "durability_damage"
+    __table_args__ = (UniqueConstraint("analysis_id", "miner", "member", "flank", "mode",
+                                       "tooth"),)
+    analysis_id: Mapped[uuid.UUID] = mapped_column(
+        ForeignKey("durability_analyses.id", ondelete="CASCADE"), index=True)
+    miner: Mapped[str] = mapped_column(String(16))                # original|elementary|haibach
+    member: Mapped[str] = mapped_column(String(8))                # pinion | gear
+    flank: Mapped[str] = mapped_column(String(8))                 # drive | coast
+    mode: Mapped[str] = mapped_column(String(8))                  # bending | contact (pitting)
+    tooth: Mapped[int] = mapped_column(Integer)
+    passes_per_block: Mapped[float] = mapped_column(Float)
+    cycles_per_block: Mapped[float] = mapped_column(Float)
+    main_cycles_per_block: Mapped[float] = mapped_column(Float)
+    max_force_n: Mapped[float] = mapped_column(Float)
+    max_stress_pa: Mapped[float] = mapped_column(Float)
+    static_strength_pa: Mapped[float | None] = mapped_column(Float, nullable=True)
+    static_ok: Mapped[bool] = mapped_column(Boolean)
+    damage_per_block: Mapped[float] = mapped_column(Float)
+    life_blocks: Mapped[float | None] = mapped_column(Float, nullable=True)
+    life_h: Mapped[float | None] = mapped_column(Float, nullable=True)
+    safety_factor: Mapped[float | None] = mapped_column(Float, nullable=True)
+    required_life_h: Mapped[float] = mapped_column(Float)
+    stress_factor: Mapped[float] = mapped_column(Float)
+    stress_factor_source: Mapped[str] = mapped_column(String(200))
+    sn_knee_stress_pa: Mapped[float] = mapped_column(Float)
+    sn_knee_cycles: Mapped[float] = mapped_column(Float)
+    sn_slope: Mapped[float] = mapped_column(Float)
+    sn_slope_below_knee: Mapped[float | None] = mapped_column(Float, nullable=True)
+    critical_damage: Mapped[float] = mapped_column(Float)
+    block_duration_s: Mapped[float] = mapped_column(Float)
+    wear_depth_per_block_m: Mapped[float | None] = mapped_column(Float, nullable=True)
+
+
+class DurabilityKv(Base):
+    """K_v,tooth of one simulated operating point of an analysis, with its contact loss and
+    the tooth histories it was computed from."""
+
+    __tablename__ = "durability_kv"
+    __table_args__ = (UniqueConstraint("analysis_id", "run_id", "direction", "point_index"),)
+    analysis_id: Mapped[uuid.UUID] = mapped_column(
+        ForeignKey("durability_analyses.id", ondelete="CASCADE"), index=True)
+    run_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"))
+    direction: Mapped[str] = mapped_column(String(16))
+    point_index: Mapped[int] = mapped_column(Integer)
+    label: Mapped[str] = mapped_column(String(200))
+    mesh_frequency_hz: Mapped[float] = mapped_column(Float)
+    pinion_speed_rpm: Mapped[float] = mapped_column(Float)
+    pinion_torque: Mapped[float] = mapped_column(Float)
+    dynamic_factor: Mapped[float | None] = mapped_column(Float, nullable=True)
+    contact_loss: Mapped[bool] = mapped_column(Boolean)
+    tooth_contact_loss: Mapped[bool] = mapped_column(Boolean)
+    regime: Mapped[str] = mapped_column(String(16), default="")
+    tooth_history_ids: Mapped[list[Any]] = mapped_column(JSON)
