@@ -6,11 +6,14 @@ returned; callers save them (``fig.savefig(path, dpi=...)``).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Protocol
 
 import numpy as np
+import numpy.typing as npt
 from matplotlib.figure import Figure
 
+from solver.durability import DynamicFactorMap
 from solver.linear import CampbellResult, FrequencyResponse, ModalResult
 from solver.mesh_params import MeshTable
 from solver.nltv.outputs import PointSummary
@@ -272,4 +275,73 @@ def tooth_history_figure(
     ax.set_ylabel("tooth-pair force (kN)")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
+    return fig
+
+
+class ToothDamageSeries(Protocol):
+    """Damage per tooth of one member, flank and failure mode over one block
+    (:class:`solver.durability.ToothDamage` is one; so is a row group read from the database)."""
+
+    @property
+    def member(self) -> str: ...
+
+    @property
+    def flank(self) -> str: ...
+
+    @property
+    def mode(self) -> str: ...
+
+    @property
+    def damage(self) -> npt.NDArray[np.float64]: ...
+
+
+def durability_damage_figure(series: Iterable[ToothDamageSeries], *, block_duration_s: float,
+                             material: str) -> Figure:
+    """Miner damage per block against tooth number (log scale), pinion above, gear below, one
+    line per flank and mode (flanks never loaded are left out); block duration in s."""
+    fig = Figure(figsize=(10, 6), layout="constrained")
+    axes = fig.subplots(2, 1)
+    items = list(series)
+    for ax, member in zip(axes, ("pinion", "gear"), strict=True):
+        for r in items:
+            damage = np.asarray(r.damage, dtype=np.float64)
+            if r.member != member or not np.any(damage > 0.0):
+                continue
+            style = "-o" if r.flank == "drive" else "--s"
+            ax.semilogy(np.arange(damage.size), damage, style, ms=3,
+                        label=f"{r.mode}, {r.flank} flank")
+        ax.set_title(f"{member} teeth", fontsize=9)
+        ax.set_xlabel("tooth")
+        ax.set_ylabel("Miner damage per block")
+        ax.grid(True, alpha=0.3, which="both")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    fig.suptitle(f"block {block_duration_s / 3600:g} h, {material}", fontsize=9)
+    return fig
+
+
+def dynamic_factor_map_figure(kv: DynamicFactorMap) -> Figure:
+    """K_v as a pinion speed (rpm) × torque (N·m) map when the grid spans several of each,
+    else K_v against speed per torque; contact loss (mesh or tooth) marked with red crosses."""
+    fig = Figure(figsize=(8, 5), layout="constrained")
+    ax = fig.subplots()
+    if kv.is_map:
+        mesh = ax.pcolormesh(kv.pinion_speed_rpm, kv.pinion_torque, kv.dynamic_factor,
+                             shading="nearest", cmap="viridis")
+        fig.colorbar(mesh, ax=ax, label="K_v (peak dynamic / peak quasi-static tooth force)")
+        t, s = np.nonzero(kv.contact_loss | kv.tooth_contact_loss)
+        ax.plot(kv.pinion_speed_rpm[s], kv.pinion_torque[t], "rx", label="contact loss")
+        ax.set_ylabel("pinion torque (N·m)")
+    else:
+        for i, torque in enumerate(kv.pinion_torque):
+            row = kv.dynamic_factor[i]
+            ok = kv.simulated[i]
+            ax.plot(kv.pinion_speed_rpm[ok], row[ok], "-o", ms=3, label=f"{torque:g} N·m")
+            lost = ok & (kv.contact_loss[i] | kv.tooth_contact_loss[i])
+            ax.plot(kv.pinion_speed_rpm[lost], row[lost], "rx", ms=8)
+        ax.set_ylabel("K_v (peak dynamic / peak quasi-static tooth force)")
+    ax.set_xlabel("pinion speed (rpm)")
+    ax.grid(True, alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
     return fig

@@ -12,21 +12,20 @@ import csv
 import importlib.metadata
 import json as jsonlib
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
 import typer
-from matplotlib.figure import Figure
 
 from service.cli.common import err_console, fail, load_design, print_json, read_text, save_figure
+from service.plots import durability_damage_figure, dynamic_factor_map_figure
 from solver.design import Design
 from solver.durability import (
     RESIDUE_MODES,
     DurabilityStudy,
-    DynamicFactorMap,
     MaterialData,
     SimulatedPoint,
     default_duty,
@@ -160,14 +159,21 @@ def load_points(
     return points, notes
 
 
+def pair_class_order(pairs: Iterable[int]) -> list[int]:
+    """Pair labels in pair-class order: by P mod m (m the number of pairs of the point), then
+    by label; the order :class:`~solver.durability.SimulatedPoint` takes its histories in."""
+    labels = list(pairs)
+    m = len(labels)
+    return sorted(labels, key=lambda p: (p % m, p))
+
+
 def _histories(
     by_pair: dict[int, list[int]], arrays: dict[str, np.ndarray]
 ) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
     """Force and quasi-static histories per pair, time-ordered, in pair-class order P mod m
     (m the number of pairs of the point)."""
-    m = len(by_pair)
     force, quasi = [], []
-    for pair in sorted(by_pair, key=lambda p: (p % m, p)):
+    for pair in pair_class_order(by_pair):
         rows = np.asarray(by_pair[pair])
         rows = rows[np.argsort(arrays["time"][rows], kind="stable")]
         force.append(arrays["force"][rows])
@@ -234,59 +240,6 @@ def write_table(rows: list[dict[str, Any]], path: Path, metadata: dict[str, Any]
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]), lineterminator="\n")
         writer.writeheader()
         writer.writerows(rows)
-
-
-def damage_figure(study: DurabilityStudy) -> Figure:
-    """Damage per block against tooth number, per member, one line per flank and mode."""
-    fig = Figure(figsize=(10, 6), layout="constrained")
-    axes = fig.subplots(2, 1)
-    for ax, member in zip(axes, ("pinion", "gear"), strict=True):
-        for r in study.damage:
-            if r.member != member or not np.any(r.damage > 0.0):
-                continue
-            style = "-o" if r.flank == "drive" else "--s"
-            ax.semilogy(
-                np.arange(r.damage.size), r.damage, style, ms=3, label=f"{r.mode}, {r.flank} flank"
-            )
-        ax.set_title(f"{member} teeth", fontsize=9)
-        ax.set_xlabel("tooth")
-        ax.set_ylabel("Miner damage per block")
-        ax.grid(True, alpha=0.3, which="both")
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7)
-    fig.suptitle(f"block {study.duty.duration / 3600:g} h, {study.material.name}", fontsize=9)
-    return fig
-
-
-def kv_figure(kv: DynamicFactorMap) -> Figure:
-    """K_v map over speed × torque, or K_v against speed per torque; contact loss marked."""
-    fig = Figure(figsize=(8, 5), layout="constrained")
-    ax = fig.subplots()
-    if kv.is_map:
-        mesh = ax.pcolormesh(
-            kv.pinion_speed_rpm,
-            kv.pinion_torque,
-            kv.dynamic_factor,
-            shading="nearest",
-            cmap="viridis",
-        )
-        fig.colorbar(mesh, ax=ax, label="K_v (peak dynamic / peak quasi-static tooth force)")
-        t, s = np.nonzero(kv.contact_loss | kv.tooth_contact_loss)
-        ax.plot(kv.pinion_speed_rpm[s], kv.pinion_torque[t], "rx", label="contact loss")
-        ax.set_ylabel("pinion torque (N·m)")
-    else:
-        for i, torque in enumerate(kv.pinion_torque):
-            row = kv.dynamic_factor[i]
-            ok = kv.simulated[i]
-            ax.plot(kv.pinion_speed_rpm[ok], row[ok], "-o", ms=3, label=f"{torque:g} N·m")
-            lost = ok & (kv.contact_loss[i] | kv.tooth_contact_loss[i])
-            ax.plot(kv.pinion_speed_rpm[lost], row[lost], "rx", ms=8)
-        ax.set_ylabel("K_v (peak dynamic / peak quasi-static tooth force)")
-    ax.set_xlabel("pinion speed (rpm)")
-    ax.grid(True, alpha=0.3)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7)
-    return fig
 
 
 def _report(
@@ -442,6 +395,8 @@ def durability(
     else:
         err_console.print_json(data=report)
     if plot is not None:
-        save_figure(damage_figure(study), plot)
+        figure = durability_damage_figure(study.damage, block_duration_s=study.duty.duration,
+                                          material=study.material.name)
+        save_figure(figure, plot)
     if kv_plot is not None:
-        save_figure(kv_figure(study.dynamic_factor), kv_plot)
+        save_figure(dynamic_factor_map_figure(study.dynamic_factor), kv_plot)
