@@ -66,7 +66,8 @@ def numba_points(system: NltvSystem, freqs: np.ndarray, n_steps: int, cycles: in
         d = system.damping + omega * system.gyroscopic_unit
         p = integrate_cycles(system.static_state.copy(), cycles, n_steps, 1.0 / (f * n_steps),
                              omega, system.minv, system.stiffness, d, system.load, tb.stiffness,
-                             tb.damping, tb.te, tb.te_slope, tb.h, system.backlash, True,
+                             tb.damping, tb.te, tb.te_slope, tb.h, *tb.step_ends().kernel_args(),
+                             system.backlash, True,
                              cycles, np.empty((0, 28)), np.empty((0, tb.n_interfaces)))
         return np.asarray(p[-1])
 

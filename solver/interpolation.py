@@ -19,6 +19,8 @@ if TYPE_CHECKING:
 
 FloatArray = npt.NDArray[np.float64]
 
+#: Distance (in LTCA roll steps) within which a roll angle counts as on a contact-window edge.
+EDGE_TOLERANCE = 1e-9
 #: Quantities interpolated, with their trailing shapes.
 _FIELDS: tuple[str, ...] = (
     "stiffness",
@@ -32,9 +34,13 @@ _FIELDS: tuple[str, ...] = (
 )
 
 
-def evaluate_table(table: MeshTable, phi: FloatArray) -> MeshState:
-    """Evaluate ``table`` at roll angles ``phi`` (shape (n_phi,), rad); see module docstring."""
-    values, contact = _evaluate(table, phi, 0)
+def evaluate_table(table: MeshTable, phi: FloatArray, side: str = "right") -> MeshState:
+    """Evaluate ``table`` at roll angles ``phi`` (shape (n_phi,), rad); see module docstring.
+
+    ``side="left"`` gives left limits: at a contact-window edge the value just before the
+    jump, and at a cycle end φ_0 + Δφ the slots as labelled in the cycle that ends there.
+    """
+    values, contact = _evaluate(table, phi, 0, _FIELDS, side)
     loa = values["line_of_action"]
     norm = np.linalg.norm(loa, axis=-1, keepdims=True)
     values["line_of_action"] = np.divide(loa, norm, out=np.zeros_like(loa), where=norm > 0)
@@ -44,20 +50,24 @@ def evaluate_table(table: MeshTable, phi: FloatArray) -> MeshState:
 
 
 def _evaluate(
-    table: MeshTable, phi: FloatArray, nu: int, fields: tuple[str, ...] = _FIELDS
+    table: MeshTable, phi: FloatArray, nu: int, fields: tuple[str, ...] = _FIELDS,
+    side: str = "right",
 ) -> tuple[dict[str, FloatArray], npt.NDArray[np.bool_]]:
+    if side not in ("right", "left"):
+        raise ValueError(f"side must be 'right' or 'left', not {side!r}")
     if table.kind == "single":
         return _periodic(table, phi, nu, fields)
-    return _stitched(table, phi, nu, fields)
+    return _stitched(table, phi, nu, fields, side)
 
 
-def slopes(table: MeshTable, phi: FloatArray) -> tuple[FloatArray, FloatArray]:
+def slopes(table: MeshTable, phi: FloatArray, side: str = "right"
+           ) -> tuple[FloatArray, FloatArray]:
     """Roll-angle derivatives of stiffness and unloaded TE, each shape (n_phi, n_if).
 
     dk/dφ in N/m/rad and de_0/dφ in m/rad, from the same splines as :func:`evaluate_table`
     (zero outside a pair's contact window).
     """
-    values, _ = _evaluate(table, phi, 1, ("stiffness", "te_unloaded"))
+    values, _ = _evaluate(table, phi, 1, ("stiffness", "te_unloaded"), side)
     return values["stiffness"], values["te_unloaded"]
 
 
@@ -76,6 +86,12 @@ def _periodic(
 def _wrap(table: MeshTable, phi: FloatArray) -> FloatArray:
     phi0 = table.roll_angles[0]
     return np.asarray(phi0 + np.mod(phi - phi0, table.mesh_pitch), dtype=np.float64)
+
+
+def _wrap_left(table: MeshTable, phi: FloatArray) -> FloatArray:
+    """φ wrapped into (φ_0, φ_0 + Δφ]: a cycle's end belongs to that cycle."""
+    end = table.roll_angles[0] + table.mesh_pitch
+    return np.asarray(end - np.mod(end - phi, table.mesh_pitch), dtype=np.float64)
 
 
 def reference_curve(
@@ -100,11 +116,12 @@ def reference_curve(
 
 
 def _stitched(
-    table: MeshTable, phi: FloatArray, nu: int, fields: tuple[str, ...]
+    table: MeshTable, phi: FloatArray, nu: int, fields: tuple[str, ...], side: str = "right"
 ) -> tuple[dict[str, FloatArray], npt.NDArray[np.bool_]]:
     psi, values, contact = reference_curve(table)
     n_phi, n_if = phi.shape[0], table.n_interfaces
-    arg = _wrap(table, phi)[:, None] - table.pairs[None, :] * table.mesh_pitch
+    wrapped = _wrap(table, phi) if side == "right" else _wrap_left(table, phi)
+    arg = wrapped[:, None] - table.pairs[None, :] * table.mesh_pitch
     idx = np.flatnonzero(contact)
     out: dict[str, FloatArray] = {}
     if idx.size == 0:
@@ -113,7 +130,13 @@ def _stitched(
         return out, np.zeros((n_phi, n_if), dtype=bool)
     step = table.mesh_pitch / table.roll_angles.shape[0]
     lo, hi = psi[idx[0]], psi[idx[-1]]
-    inside = (arg >= lo - 0.5 * step) & (arg < hi + 0.5 * step)
+    # A roll angle within EDGE_TOLERANCE roll steps of an edge is on it; the right limit there
+    # is the state after the edge, the left limit the state before (whatever the rounding).
+    tol = EDGE_TOLERANCE * step
+    if side == "right":
+        inside = (arg >= lo - 0.5 * step - tol) & (arg < hi + 0.5 * step - tol)
+    else:
+        inside = (arg > lo - 0.5 * step + tol) & (arg <= hi + 0.5 * step + tol)
     clipped = np.clip(arg, lo, hi).ravel()
     for name in fields:
         y = values[name][idx]

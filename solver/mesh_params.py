@@ -317,7 +317,7 @@ class MeshTable:
             ),
         )
 
-    def evaluate(self, roll_angles: npt.ArrayLike) -> MeshState:
+    def evaluate(self, roll_angles: npt.ArrayLike, side: str = "right") -> MeshState:
         """Parameters at arbitrary roll angles, with tooth-pair phasing.
 
         Interfaces are *slots*: the result is periodic in Δφ, and interface s at roll φ holds
@@ -331,10 +331,13 @@ class MeshTable:
         Parameters
         ----------
         roll_angles : array_like, shape (n_phi,), rad
+        side : {"right", "left"}
+            Right limits (default), or left limits: the values just before a contact-window
+            edge and, at a cycle end, the slots of the cycle that ends there.
         """
         from solver.interpolation import evaluate_table
 
-        return evaluate_table(self, np.asarray(roll_angles, dtype=np.float64))
+        return evaluate_table(self, np.asarray(roll_angles, dtype=np.float64), side)
 
 
 def physical_pairs(table: MeshTable, roll_angles: npt.ArrayLike) -> IntArray:

@@ -2,7 +2,9 @@
 
 Fixed-step classical RK4 with a step that divides the mesh cycle, so every frequency point
 reads the mesh tables at the same roll angles: row 2i is the start of step i, row 2i + 1 its
-midpoint (tables hold 2 n_steps rows per cycle). The right-hand side is
+midpoint (tables hold 2 n_steps rows per cycle), and row i of the ``*_end`` tables its end, as
+a left limit (a stiffness jump at a step boundary is seen before the jump by the last stage of
+the step that ends there and after it by the next step). The right-hand side is
 
     M q̈ = Q_ext − K q − (C + Ω_p G₁) q̇ − Σ_j F_j h̃_j(φ)
     F_j = k_j(φ) f(x_j) + c_j(φ) ẋ_j 𝟙[contact],   x_j = h̃_jᵀq − e_j(φ),   ẋ_j = h̃_jᵀq̇ − Ω_p e_j'(φ)
@@ -26,10 +28,10 @@ N_DOF = 14
 N_STATE = 28
 
 
+# fmt: off
 @njit(cache=True, nogil=True, fastmath=False)
-def _rhs(
-    y, row, omega, minv, k_mat, d_mat, q_ext, kt, ct, et, det, ht, backlash, gate, dy, force
-):  # pragma: no cover - compiled
+def _rhs(y, row, omega, minv, k_mat, d_mat, q_ext, kt, ct, et, det, ht, backlash, gate,
+         dy, force):  # pragma: no cover - compiled
     n_if = kt.shape[1]
     for i in range(N_DOF):
         acc = q_ext[i]
@@ -48,7 +50,7 @@ def _rhs(
             x += ht[row, s, j] * y[j]
             xd += ht[row, s, j] * y[N_DOF + j]
         if x > 0.0:
-            f = max(k * x + ct[row, s] * xd, 0.0)  # a flank pushes, never pulls
+            f = max(k * x + ct[row, s] * xd, 0.0)      # a flank pushes, never pulls
         elif x < -backlash:
             f = min(k * (x + backlash) + ct[row, s] * xd, 0.0)
         else:
@@ -63,27 +65,10 @@ def _rhs(
 
 
 @njit(cache=True, nogil=True)
-def integrate_cycles(
-    y0,
-    n_cycles,
-    n_steps,
-    dt,
-    omega,
-    minv,
-    k_mat,
-    d_mat,
-    q_ext,
-    kt,
-    ct,
-    et,
-    det,
-    ht,
-    backlash,
-    gate,
-    record_from,
-    rec_state,
-    rec_force,
-):  # pragma: no cover - compiled
+def integrate_cycles(y0, n_cycles, n_steps, dt, omega, minv, k_mat, d_mat, q_ext,
+                     kt, ct, et, det, ht, kt_end, ct_end, et_end, det_end, ht_end,
+                     backlash, gate, record_from, rec_state,
+                     rec_force):  # pragma: no cover - compiled
     """Integrate ``n_cycles`` mesh cycles from ``y0`` (shape (28,)) at the cycle start.
 
     Returns the Poincaré samples, shape (n_cycles + 1, 28): the state at each cycle start
@@ -94,155 +79,53 @@ def integrate_cycles(
     n_if = kt.shape[1]
     y = y0.copy()
     tmp = np.empty(N_STATE)
-    k1 = np.empty(N_STATE)
-    k2 = np.empty(N_STATE)
-    k3 = np.empty(N_STATE)
-    k4 = np.empty(N_STATE)
+    ks = np.empty((4, N_STATE))
     force = np.empty(n_if)
     scratch = np.empty(n_if)
     poincare = np.empty((n_cycles + 1, N_STATE))
     poincare[0] = y
-    half = 0.5 * dt
-    sixth = dt / 6.0
-    n_rows = 2 * n_steps
+    # classical RK4: stage s starts from y + a[s] dt k[s-1]; weights b
+    a = (0.0, 0.5, 0.5, 1.0)
+    b = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)
     rec = 0
     for c in range(n_cycles):
         for i in range(n_steps):
-            row = 2 * i
-            mid = row + 1
-            end = (row + 2) % n_rows
-            _rhs(
-                y,
-                row,
-                omega,
-                minv,
-                k_mat,
-                d_mat,
-                q_ext,
-                kt,
-                ct,
-                et,
-                det,
-                ht,
-                backlash,
-                gate,
-                k1,
-                force,
-            )
+            for stage in range(4):
+                if stage == 0:
+                    tmp[:] = y
+                else:
+                    for m in range(N_STATE):
+                        tmp[m] = y[m] + a[stage] * dt * ks[stage - 1, m]
+                if stage < 3:           # step start (row 2i), then twice the midpoint
+                    row = 2 * i if stage == 0 else 2 * i + 1
+                    _rhs(tmp, row, omega, minv, k_mat, d_mat, q_ext, kt, ct, et, det, ht,
+                         backlash, gate, ks[stage], force if stage == 0 else scratch)
+                else:                   # step end: left limits
+                    _rhs(tmp, i, omega, minv, k_mat, d_mat, q_ext, kt_end, ct_end, et_end,
+                         det_end, ht_end, backlash, gate, ks[stage], scratch)
             if c >= record_from and rec < rec_state.shape[0]:
                 rec_state[rec] = y
                 rec_force[rec] = force
                 rec += 1
             for m in range(N_STATE):
-                tmp[m] = y[m] + half * k1[m]
-            _rhs(
-                tmp,
-                mid,
-                omega,
-                minv,
-                k_mat,
-                d_mat,
-                q_ext,
-                kt,
-                ct,
-                et,
-                det,
-                ht,
-                backlash,
-                gate,
-                k2,
-                scratch,
-            )
-            for m in range(N_STATE):
-                tmp[m] = y[m] + half * k2[m]
-            _rhs(
-                tmp,
-                mid,
-                omega,
-                minv,
-                k_mat,
-                d_mat,
-                q_ext,
-                kt,
-                ct,
-                et,
-                det,
-                ht,
-                backlash,
-                gate,
-                k3,
-                scratch,
-            )
-            for m in range(N_STATE):
-                tmp[m] = y[m] + dt * k3[m]
-            _rhs(
-                tmp,
-                end,
-                omega,
-                minv,
-                k_mat,
-                d_mat,
-                q_ext,
-                kt,
-                ct,
-                et,
-                det,
-                ht,
-                backlash,
-                gate,
-                k4,
-                scratch,
-            )
-            for m in range(N_STATE):
-                y[m] += sixth * (k1[m] + 2.0 * k2[m] + 2.0 * k3[m] + k4[m])
+                y[m] += dt * (b[0] * ks[0, m] + b[1] * ks[1, m] + b[2] * ks[2, m]
+                              + b[3] * ks[3, m])
         poincare[c + 1] = y
     return poincare
 
 
 @njit(cache=True, nogil=True)
-def poincare_map_batch(
-    y0s,
-    n_cycles,
-    n_steps,
-    dt,
-    omega,
-    minv,
-    k_mat,
-    d_mat,
-    q_ext,
-    kt,
-    ct,
-    et,
-    det,
-    ht,
-    backlash,
-    gate,
-):  # pragma: no cover - compiled
+def poincare_map_batch(y0s, n_cycles, n_steps, dt, omega, minv, k_mat, d_mat, q_ext,
+                       kt, ct, et, det, ht, kt_end, ct_end, et_end, det_end, ht_end,
+                       backlash, gate):  # pragma: no cover - compiled
     """The state after ``n_cycles`` cycles from each row of ``y0s`` (shape (n, 28))."""
     out = np.empty_like(y0s)
     no_state = np.empty((0, N_STATE))
     no_force = np.empty((0, kt.shape[1]))
     for r in range(y0s.shape[0]):
-        p = integrate_cycles(
-            y0s[r],
-            n_cycles,
-            n_steps,
-            dt,
-            omega,
-            minv,
-            k_mat,
-            d_mat,
-            q_ext,
-            kt,
-            ct,
-            et,
-            det,
-            ht,
-            backlash,
-            gate,
-            n_cycles,
-            no_state,
-            no_force,
-        )
+        p = integrate_cycles(y0s[r], n_cycles, n_steps, dt, omega, minv, k_mat, d_mat, q_ext,
+                             kt, ct, et, det, ht, kt_end, ct_end, et_end, det_end, ht_end,
+                             backlash, gate, n_cycles, no_state, no_force)
         out[r] = p[n_cycles]
     return out
+# fmt: on

@@ -90,6 +90,11 @@ class TimeHistories:
         x_j = δ_j − e_j(φ), the argument of the backlash function.
     engaged : ndarray of bool, shape (n, n_if)
         Inside the contact window, k_j(φ) > 0.
+    interface_force_left, net_force_left, net_force_vector_left : like the forces above
+        Left limits at each sample: equal to the samples except where a tooth pair enters or
+        leaves its contact window exactly there (its stiffness jumps on the step boundary).
+        Averages over a recording use the trapezoid ½(left + right) at such jumps, so they
+        converge at the integrator's order instead of the O(dt) of a rectangle rule.
     contact_state : ndarray of int8, shape (n, n_if)
         1 drive contact, 0 gap or outside the contact window (see ``engaged``), −1 back-side
         contact.
@@ -108,6 +113,9 @@ class TimeHistories:
     deflection: FloatArray
     engaged: BoolArray
     contact_state: npt.NDArray[np.int8]
+    interface_force_left: FloatArray
+    net_force_left: FloatArray
+    net_force_vector_left: FloatArray
 
     def __post_init__(self) -> None:
         _freeze(self)
@@ -398,6 +406,8 @@ def time_histories(system: NltvSystem, steady: SteadyState) -> TimeHistories:
     state[engaged & (deflection > 0.0)] = DRIVE_CONTACT
     state[engaged & (deflection < -b)] = BACK_CONTACT
     ratio = system.teeth_pinion / system.teeth_gear
+    force_left, loa_left = _left_limit_forces(system, steady, tables)
+    net_vec_left = np.einsum("ns,nsk->nk", force_left, loa_left)
     return TimeHistories(
         time=np.array(steady.time, dtype=np.float64),
         roll_angle=roll,
@@ -412,7 +422,29 @@ def time_histories(system: NltvSystem, steady: SteadyState) -> TimeHistories:
         deflection=np.asarray(deflection, dtype=np.float64),
         engaged=engaged,
         contact_state=state,
+        interface_force_left=force_left,
+        net_force_left=np.asarray(net_vec_left @ system.model.mean_line_of_action,
+                                  dtype=np.float64),
+        net_force_vector_left=np.asarray(net_vec_left, dtype=np.float64),
     )
+
+
+def _left_limit_forces(system: NltvSystem, steady: SteadyState, tables: MeshTimeTables
+                       ) -> tuple[FloatArray, FloatArray]:
+    """Interface forces (n, n_if) and unit lines of action (n, n_if, 3) at each sample's left
+    limit: the recorded state with the previous step's end parameters (kernel force law)."""
+    ends = tables.step_ends()
+    prev = (steady.roll_rows // 2 - 1) % steady.steps_per_cycle
+    q, v = steady.state[:, :14], steady.state[:, 14:]
+    h = ends.h[prev]
+    x = np.einsum("nsd,nd->ns", h, q) - ends.te[prev]
+    xd = np.einsum("nsd,nd->ns", h, v) - steady.pinion_speed * ends.te_slope[prev]
+    k, c, b = ends.stiffness[prev], ends.damping[prev], system.backlash
+    gap = 0.0 if steady.gate_damping else 1.0
+    f = np.where(x > 0.0, np.maximum(k * x + c * xd, 0.0),
+                 np.where(x < -b, np.minimum(k * (x + b) + c * xd, 0.0), gap * c * xd))
+    f = np.where(k > 0.0, f, 0.0)
+    return np.asarray(f, dtype=np.float64), _unit_rows(ends.line_of_action[prev])
 
 
 # --------------------------------------------------------------------------------------------
@@ -539,16 +571,19 @@ def summarize(system: NltvSystem, steady: SteadyState, *, n_harmonics: int = 5) 
     n_h = int(n_harmonics)
     b = system.backlash
 
-    f = h.net_force
+    # averages use the trapezoid ½(left + right) at jumps; extremes use both limits
+    f = 0.5 * (h.net_force + h.net_force_left)
+    f_both = np.concatenate([h.net_force, h.net_force_left])
     f_mean = float(np.mean(f))
     f_dyn = f - f_mean
     phasors = mesh_harmonics(f, n_cycles, n_h)
-    vec_phasors = mesh_harmonics(h.net_force_vector, n_cycles, n_h)
+    vec_phasors = mesh_harmonics(0.5 * (h.net_force_vector + h.net_force_vector_left),
+                                 n_cycles, n_h)
 
-    fj, qs = h.interface_force, h.quasi_static_force
+    fj, qs = 0.5 * (h.interface_force + h.interface_force_left), h.quasi_static_force
     increment = fj - qs
     qs_max = qs.max(axis=0)
-    fj_max = fj.max(axis=0)
+    fj_max = np.maximum(h.interface_force.max(axis=0), h.interface_force_left.max(axis=0))
     dyn_factor = np.full(fj.shape[1], np.nan)
     np.divide(fj_max, qs_max, out=dyn_factor, where=qs_max > 0.0)
     projection = vec_phasors @ _unit_rows(system.model.mesh.line_of_action).T  # (n_h, n_if)
@@ -596,14 +631,15 @@ def summarize(system: NltvSystem, steady: SteadyState, *, n_harmonics: int = 5) 
         interface_dte_peak_to_peak=dte_pp_j,
         mean_force=f_mean,
         dynamic_force_rms=float(np.sqrt(np.mean(f_dyn**2))),
-        dynamic_force_peak_to_peak=float(np.ptp(f)),
-        max_force=float(np.max(f)),
-        min_force=float(np.min(f)),
+        dynamic_force_peak_to_peak=float(np.ptp(f_both)),
+        max_force=float(np.max(f_both)),
+        min_force=float(np.min(f_both)),
         force_harmonics=np.abs(phasors),
         force_harmonic_phasors=phasors,
-        net_force_vector_mean=np.mean(h.net_force_vector, axis=0),
+        net_force_vector_mean=np.mean(0.5 * (h.net_force_vector + h.net_force_vector_left),
+                                      axis=0),
         net_force_vector_phasors=vec_phasors,
-        dynamic_factor=float(np.max(f) / f_mean) if f_mean > 0.0 else float("nan"),
+        dynamic_factor=float(np.max(f_both) / f_mean) if f_mean > 0.0 else float("nan"),
         interface_force_max=fj_max,
         interface_force_rms=_rms(fj),
         interface_force_mean=np.mean(fj, axis=0),

@@ -19,6 +19,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -63,6 +64,7 @@ class SteadyState:
     force : shape (n_rec, n_if), N — interface forces F_j
     final_state : shape (28,) — state after the recording, at a cycle start
     message : str
+    gate_damping : bool — the mesh damping acted only in contact (``NltvOptions``)
     """
 
     mesh_frequency_hz: float
@@ -81,6 +83,7 @@ class SteadyState:
     force: FloatArray
     final_state: FloatArray
     message: str
+    gate_damping: bool = True
 
     @property
     def recorded_cycles(self) -> int:
@@ -96,7 +99,7 @@ class _Integrator:
         self.dt = 1.0 / (f * self.n_steps)
         tb = system.tables(self.n_steps)
         d = system.damping + self.omega * system.gyroscopic_unit
-        self.args = (
+        self.args: tuple[Any, ...] = (
             self.n_steps,
             self.dt,
             self.omega,
@@ -109,6 +112,7 @@ class _Integrator:
             tb.te,
             tb.te_slope,
             tb.h,
+            *tb.step_ends().kernel_args(),
             system.backlash,
             options.gate_damping,
         )
@@ -116,7 +120,7 @@ class _Integrator:
 
     def cycles(self, y: FloatArray, n: int) -> FloatArray:
         empty_s, empty_f = np.empty((0, N_STATE)), np.empty((0, self.n_if))
-        p: FloatArray = integrate_cycles(y, n, *self.args, n, empty_s, empty_f)
+        p: FloatArray = integrate_cycles(y, n, *self.args, n, empty_s, empty_f)  # type: ignore[call-arg]
         return p
 
     def maps(self, ys: FloatArray) -> FloatArray:
@@ -126,7 +130,7 @@ class _Integrator:
     def record(self, y: FloatArray, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
         n_rec = n * self.n_steps
         state, force = np.empty((n_rec, N_STATE)), np.empty((n_rec, self.n_if))
-        p = integrate_cycles(y, n, *self.args, 0, state, force)
+        p = integrate_cycles(y, n, *self.args, 0, state, force)  # type: ignore[call-arg]
         return state, force, p[-1]
 
 
@@ -310,4 +314,5 @@ def solve_point(
         force=force,
         final_state=final,
         message=message,
+        gate_damping=opts.gate_damping,
     )

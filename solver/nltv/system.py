@@ -43,7 +43,9 @@ class NltvOptions:
     Attributes
     ----------
     min_steps_per_cycle : int
-        Fewest RK4 steps per mesh cycle (physics.md §5: at least 128).
+        Fewest RK4 steps per mesh cycle (physics.md §5 asks for ≥ 128; 288 keeps the RMS mesh
+        force within 0.1 % of the halved step on the reference multi-point mesh, where pair
+        entry and exit make the force jump).
     max_phase_per_step : float, rad
         Upper bound on ω_max dt, with ω_max the highest natural frequency of the mean model;
         the step count per cycle is the smallest power of two meeting both limits.
@@ -71,7 +73,7 @@ class NltvOptions:
         Mesh damping only in contact (physics.md §3.3); ``False`` keeps it in the gap too.
     """
 
-    min_steps_per_cycle: int = 128
+    min_steps_per_cycle: int = 288
     max_phase_per_step: float = 0.25
     steps_per_cycle: int | None = None
     tolerance: float = 1e-6

@@ -22,6 +22,27 @@ ComplexArray = npt.NDArray[np.complex128]
 
 
 @dataclass(frozen=True, eq=False)
+class StepEnds:
+    """Interface parameters at the end of each RK4 step (left limits), n_steps rows.
+
+    At a pair's contact-window edge on a step boundary the stiffness jumps: the last stage of
+    the step ending there must see the value before the jump, the next step's first stage the
+    value after it. Same fields and units as :class:`MeshTimeTables`.
+    """
+
+    stiffness: FloatArray
+    damping: FloatArray
+    te: FloatArray
+    te_slope: FloatArray
+    h: FloatArray
+    line_of_action: FloatArray
+
+    def kernel_args(self) -> tuple[FloatArray, ...]:
+        """The arrays the integration kernel reads (stiffness, damping, TE, TE slope, h̃)."""
+        return self.stiffness, self.damping, self.te, self.te_slope, self.h
+
+
+@dataclass(frozen=True, eq=False)
 class MeshTimeTables:
     """Interface parameters at ``n_grid`` roll angles φ_i = φ_0 + i Δφ / n_grid.
 
@@ -38,6 +59,10 @@ class MeshTimeTables:
     h : shape (n_grid, n_if, 14) — h̃_j(φ) = [h_p; −h_g; 0; 0]
     line_of_action : shape (n_grid, n_if, 3) — L_j(φ), global frame
     quasi_static_force : shape (n_grid, n_if), N — the LTCA force share at φ (0 if none)
+    end : StepEnds or None
+        Left limits at every step end (rows 2, 4, …, n_grid, the last at the cycle end) for
+        the last RK4 stage; None when the parameters are continuous (then the next step's
+        start row is the limit).
     """
 
     roll_angles: FloatArray
@@ -51,6 +76,15 @@ class MeshTimeTables:
     h: FloatArray
     line_of_action: FloatArray
     quasi_static_force: FloatArray
+    end: StepEnds | None = None
+
+    def step_ends(self) -> StepEnds:
+        """Left limits at the step ends: ``end``, or the following start rows."""
+        if self.end is not None:
+            return self.end
+        nxt = np.roll(np.arange(self.n_grid), -2)[::2]
+        return StepEnds(self.stiffness[nxt], self.damping[nxt], self.te[nxt],
+                        self.te_slope[nxt], self.h[nxt], self.line_of_action[nxt])
 
     def __post_init__(self) -> None:
         for value in vars(self).values():
@@ -100,6 +134,11 @@ def tables_from_mesh(
     phi = _grid(float(table.roll_angles[0]), table.mesh_pitch, n_grid)
     state = table.evaluate(phi)
     dk, de = slopes(table, phi)
+    phi_end = phi[::2] + 2.0 * table.mesh_pitch / n_grid          # end of each RK4 step
+    left = table.evaluate(phi_end, side="left")
+    _, de_left = slopes(table, phi_end, side="left")
+    ends = StepEnds(left.stiffness, damping_per_stiffness * left.stiffness, left.te_unloaded,
+                    de_left, _h_tilde(left.h_pinion, left.h_gear), left.line_of_action)
     return MeshTimeTables(
         roll_angles=phi,
         pairs=np.array(table.pairs),
@@ -112,6 +151,7 @@ def tables_from_mesh(
         h=_h_tilde(state.h_pinion, state.h_gear),
         line_of_action=state.line_of_action,
         quasi_static_force=torque_scale * np.where(state.in_contact, state.force, 0.0),
+        end=ends,
     )
 
 
