@@ -14,7 +14,6 @@ tail of every running service's log.
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Generator, Iterator
 from pathlib import Path
 
@@ -23,12 +22,16 @@ import pytest
 import redis
 
 from tests.api.support import PG_SERVER, recreate_pg_database
-from tests.e2e.procs import Services, Stack, free_port, hypodyn, hypodyn_env
+from tests.e2e.procs import (
+    PG_DATABASE,
+    REDIS_URL,
+    Services,
+    Stack,
+    free_port,
+    hypodyn,
+    hypodyn_env,
+)
 
-#: PostgreSQL database of the distributed stack (dropped and created at the start).
-PG_DATABASE = "hypodyn_e2e"
-#: Redis database of the distributed stack (flushed at the start and the end).
-REDIS_URL = os.environ.get("HYPODYN_TEST_REDIS", "redis://127.0.0.1:6379/5")
 #: Bounded waits, s. Startup is migrations, imports and (first time only) numba's cache.
 SERVER_START_TIMEOUT_S = 60.0
 WORKER_START_TIMEOUT_S = 60.0

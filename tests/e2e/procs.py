@@ -11,6 +11,7 @@ group is left.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
 import socket
@@ -28,10 +29,18 @@ import pytest
 
 #: The repository root (the working directory of every subprocess unless told otherwise).
 ROOT = Path(__file__).resolve().parents[2]
+#: PostgreSQL database of the distributed stack (dropped and created at its start).
+PG_DATABASE = "hypodyn_e2e"
+#: Redis database of the distributed stack (flushed at its start and end).
+REDIS_URL = os.environ.get("HYPODYN_TEST_REDIS", "redis://127.0.0.1:6379/5")
 #: Seconds a service gets to exit after SIGTERM before its group is killed.
 STOP_TIMEOUT_S = 20.0
 #: Characters of a log shown in a failure message.
 LOG_TAIL_CHARS = 6000
+#: Log lines that mean something went wrong: a traceback, or an ERROR/CRITICAL record of
+#: uvicorn (``ERROR:    ...``) or Celery (``[time: ERROR/MainProcess] ...``).
+TROUBLE = re.compile(r"^(ERROR|CRITICAL):|: (ERROR|CRITICAL)/|^Traceback \(most recent call",
+                     re.MULTILINE)
 
 T = TypeVar("T")
 
@@ -114,6 +123,14 @@ class Service:
     def alive(self) -> bool:
         return self.process.poll() is None
 
+    def children(self) -> set[int]:
+        """Pids of the service's direct children (a Celery worker's pool processes)."""
+        path = Path(f"/proc/{self.pid}/task/{self.pid}/children")
+        try:
+            return {int(p) for p in path.read_text().split()}
+        except OSError:
+            return set()
+
     def log_text(self) -> str:
         return self.log.read_text(errors="replace") if self.log.exists() else ""
 
@@ -182,6 +199,14 @@ class Services:
             except (AssertionError, subprocess.TimeoutExpired) as exc:
                 errors.append(f"{service.name}: {exc}")
         assert not errors, "; ".join(errors)
+
+    def assert_clean_logs(self) -> None:
+        """No service logged a traceback or an ERROR/CRITICAL record."""
+        for service in self.started:
+            text = service.log_text()
+            found = TROUBLE.search(text)
+            assert found is None, (f"{service.name} logged trouble at offset {found.start()}:"
+                                   f"\n{text[max(0, found.start() - 500):found.start() + 3000]}")
 
     def logs(self) -> str:
         """The tail of every service's log, for a failure report."""

@@ -33,9 +33,10 @@ TORQUES_NM = [200.0, 300.0, 400.0, 500.0]
 MESH_DAMPING_RATIOS = [0.04, 0.055, 0.07]
 N_RUNS = len(TORQUES_NM) * len(MESH_DAMPING_RATIOS)
 #: Mesh frequencies of every run's sweep (independent points), Hz.
-SWEEP = {"start_hz": 800.0, "stop_hz": 2400.0, "n": 4, "mode": "independent"}
-N_POINTS = int(SWEEP["n"])
-FREQUENCIES_HZ = np.linspace(SWEEP["start_hz"], SWEEP["stop_hz"], N_POINTS)
+START_HZ, STOP_HZ, N_POINTS = 800.0, 2400.0, 4
+SWEEP: dict[str, Any] = {"start_hz": START_HZ, "stop_hz": STOP_HZ, "n": N_POINTS,
+                         "mode": "independent"}
+FREQUENCIES_HZ = np.linspace(START_HZ, STOP_HZ, N_POINTS)
 #: Roll angles per mesh cycle of the uploaded LTCA (modest: a small upload, fast synthesis).
 LTCA_N_ROLL = 12
 LTCA_TORQUE_NM = 300.0

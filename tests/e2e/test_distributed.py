@@ -9,8 +9,7 @@ from pathlib import Path
 
 import redis
 
-from tests.e2e.conftest import REDIS_URL
-from tests.e2e.procs import Stack
+from tests.e2e.procs import REDIS_URL, Stack
 from tests.e2e.scenario import run_scenario
 
 DRAIN_TIMEOUT_S = 15.0
@@ -34,12 +33,18 @@ def test_scenario_in_distributed_mode(distributed: Stack, tmp_path: Path) -> Non
     """The same acceptance scenario as in embedded mode, with runs computed by two real Celery
     workers (each run stored exactly once, one attempt each), both of which took runs; the
     broker is left empty."""
+    workers = [s for s in distributed.services.started if s.name.startswith("worker")]
+    assert len(workers) == 2 and all(w.alive() for w in workers)
     report = run_scenario(distributed, tmp_path)
-    processes = {r["worker"].split("/")[0] for r in report.runs}
-    assert len(processes) == 2, processes  # host:pid of the two workers' pool processes
-    assert not any("hypodyn-job" in r["worker"] for r in report.runs)  # no embedded pool
+    # run.worker is "host:pid/thread" of the pool process that computed the run's last chunk
+    pids = {int(r["worker"].split("/")[0].rsplit(":", 1)[1]) for r in report.runs}
+    pools = [w.children() for w in workers]
+    assert all(pool for pool in pools), pools
+    assert pids <= pools[0] | pools[1], (pids, pools)  # computed by the workers only
+    assert all(pids & pool for pool in pools), (pids, pools)  # and by both of them
     _drained(DRAIN_TIMEOUT_S)
     serve_log = distributed.services.started[-1].log_text()
     assert "run_chunk" not in serve_log, serve_log[-2000:]
+    distributed.services.assert_clean_logs()
     print(f"\ndistributed: {len(report.snapshots)} progress polls, "
           + ", ".join(f"{k} {v:.1f}" for k, v in report.timings.items()))

@@ -38,10 +38,14 @@ def test_scenario_in_embedded_mode(embedded: Stack, tmp_path: Path) -> None:
     monotonic progress, the result table (runs × points rows, plausible physics), a per-tooth
     force history and the Parquet exports: the whole acceptance scenario on SQLite."""
     report = run_scenario(embedded, tmp_path)
-    workers = {r["worker"].split("/")[0] for r in report.runs}
-    assert len(workers) == 1, workers  # one process: the server itself
-    assert all("/hypodyn-job" in r["worker"] for r in report.runs)  # its pool threads
+    (server,) = embedded.services.started
+    # run.worker is "host:pid/thread": threads of the embedded pool in the server process
+    for run in report.runs:
+        process, thread = run["worker"].split("/")
+        assert int(process.rsplit(":", 1)[1]) == server.pid, run["worker"]
+        assert thread.startswith("hypodyn-job"), run["worker"]
     assert (embedded.tmp / "data" / "hypodyn.db").is_file()
+    embedded.services.assert_clean_logs()
     print(f"\nembedded: {len(report.snapshots)} progress polls, "
           + ", ".join(f"{k} {v:.1f}" for k, v in report.timings.items()))
 
@@ -93,3 +97,4 @@ def test_cli_submit_status_results(embedded: Stack, tmp_path: Path) -> None:
     assert sorted(set(table.column("param.operating.pinion_torque").to_pylist())) == (
         spec["space"]["parameters"]["operating.pinion_torque"])
     assert all(v > 0 for v in table.column("dte_rms").to_pylist())
+    embedded.services.assert_clean_logs()
