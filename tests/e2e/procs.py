@@ -175,6 +175,8 @@ class Services:
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
+        if exc_type is not None:  # a failure inside the block: show what the services said
+            print(self.logs())
         self.stop_all()
 
     def start(self, name: str, args: Sequence[str], env: Mapping[str, str], *,
