@@ -13,9 +13,7 @@ tail of every running service's log.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Generator, Iterator
-from pathlib import Path
 
 import psycopg
 import pytest
@@ -27,13 +25,12 @@ from tests.e2e.procs import (
     REDIS_URL,
     Services,
     Stack,
-    free_port,
-    hypodyn,
+    create_tenant,
     hypodyn_env,
+    serve,
 )
 
-#: Bounded waits, s. Startup is migrations, imports and (first time only) numba's cache.
-SERVER_START_TIMEOUT_S = 60.0
+#: Bounded wait for a worker's "ready.", s.
 WORKER_START_TIMEOUT_S = 60.0
 #: Settings of every process of a stack: two-point chunks, so each run of the scenario is
 #: computed in several chunks (and progress moves within a run, not only between runs).
@@ -41,27 +38,6 @@ COMMON_SETTINGS = {"HYPODYN_SWEEP_CHUNK_POINTS": "2"}
 
 #: Services of the stacks now up (their logs are printed when a test fails).
 _ACTIVE: list[Services] = []
-
-
-def create_tenant(env: dict[str, str], project: str) -> str:
-    """``hypodyn admin create-project`` then ``create-token`` as subprocesses: the token."""
-    created = json.loads(hypodyn(["admin", "create-project", project, "--json"], env).stdout)
-    assert created["name"] == project and created["id"], created
-    issued = hypodyn(["admin", "create-token", project, "--label", "e2e"], env)
-    token = issued.stdout.strip()
-    assert token and "\n" not in token and len(token) >= 32, issued.stdout
-    assert "cannot be shown again" in issued.stderr, issued.stderr
-    return token
-
-
-def _serve(services: Services, env: dict[str, str], cwd: Path) -> str:
-    """Start ``hypodyn serve`` on a free port and wait for /health; its URL."""
-    port = free_port()
-    services.start("serve", ["serve", "--host", "127.0.0.1", "--port", str(port),
-                             "--log-level", "info"], env, cwd=cwd)
-    url = f"http://127.0.0.1:{port}"
-    services.wait_http(f"{url}/health", SERVER_START_TIMEOUT_S)
-    return url
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +50,7 @@ def embedded(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
     with Services(tmp) as services:
         _ACTIVE.append(services)
         try:
-            url = _serve(services, env, tmp)
+            url = serve(services, "serve", env, tmp)
             yield Stack(url, token, "embedded", "sqlite", env, services, tmp)
         finally:
             _ACTIVE.remove(services)
@@ -114,7 +90,7 @@ def distributed(tmp_path_factory: pytest.TempPathFactory) -> Generator[Stack, No
                 workers = [services.start(f"worker{i}", [
                     "worker", "--queues", "mesh,sweeps", "--concurrency", "1",
                     "--loglevel", "INFO"], env, cwd=tmp) for i in (1, 2)]
-                url = _serve(services, env, tmp)
+                url = serve(services, "serve", env, tmp)
                 for worker in workers:
                     services.wait_log(worker, " ready.", WORKER_START_TIMEOUT_S)
                 yield Stack(url, token, "distributed", "postgresql", env, services, tmp)

@@ -10,6 +10,7 @@ group is left.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -33,6 +34,9 @@ ROOT = Path(__file__).resolve().parents[2]
 PG_DATABASE = "hypodyn_e2e"
 #: Redis database of the distributed stack (flushed at its start and end).
 REDIS_URL = os.environ.get("HYPODYN_TEST_REDIS", "redis://127.0.0.1:6379/5")
+#: Bounded wait for ``hypodyn serve`` to answer /health, s (migrations, imports and, the
+#: first time only, numba's cache).
+SERVER_START_TIMEOUT_S = 60.0
 #: Seconds a service gets to exit after SIGTERM before its group is killed.
 STOP_TIMEOUT_S = 20.0
 #: Characters of a log shown in a failure message.
@@ -248,6 +252,29 @@ class Services:
         """Wait until ``text`` appears in ``service``'s log."""
         self.wait(f"{text!r} in the {service.name} log",
                   lambda: True if text in service.log_text() else None, timeout)
+
+
+def create_tenant(env: Mapping[str, str], project: str) -> str:
+    """``hypodyn admin create-project`` then ``create-token`` as subprocesses on the database
+    of ``env``: the new project's token."""
+    created = json.loads(hypodyn(["admin", "create-project", project, "--json"], env).stdout)
+    assert created["name"] == project and created["id"], created
+    issued = hypodyn(["admin", "create-token", project, "--label", "e2e"], env)
+    token = issued.stdout.strip()
+    assert token and "\n" not in token and len(token) >= 32, issued.stdout
+    assert "cannot be shown again" in issued.stderr, issued.stderr
+    return token
+
+
+def serve(services: Services, name: str, env: Mapping[str, str], cwd: Path) -> str:
+    """Start ``hypodyn serve`` as service ``name`` on a free port of 127.0.0.1 and wait until
+    its /health answers 200; its URL."""
+    port = free_port()
+    services.start(name, ["serve", "--host", "127.0.0.1", "--port", str(port),
+                          "--log-level", "info"], env, cwd=cwd)
+    url = f"http://127.0.0.1:{port}"
+    services.wait_http(f"{url}/health", SERVER_START_TIMEOUT_S)
+    return url
 
 
 @dataclass(frozen=True)

@@ -9,8 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from service.client import HypodynClient
-from tests.e2e.conftest import SERVER_START_TIMEOUT_S, create_tenant
-from tests.e2e.procs import Services, free_port, hypodyn_env
+from tests.e2e.procs import Services, create_tenant, hypodyn_env, serve
 from tests.e2e.scenario import REFERENCE_DESIGN
 
 #: One chunk per run, long enough (a few seconds) to be caught in flight.
@@ -26,21 +25,13 @@ IN_FLIGHT_TIMEOUT_S = 60.0
 STUDY_TIMEOUT_S = 120.0
 
 
-def _serve(services: Services, name: str, env: dict[str, str], cwd: Path) -> str:
-    port = free_port()
-    services.start(name, ["serve", "--port", str(port), "--log-level", "info"], env, cwd=cwd)
-    url = f"http://127.0.0.1:{port}"
-    services.wait_http(f"{url}/health", SERVER_START_TIMEOUT_S)
-    return url
-
-
 def test_sigterm_lets_running_chunks_finish(tmp_path: Path) -> None:
     """SIGTERM mid-chunk, restart: every run succeeds at its first attempt, each point once."""
     env = hypodyn_env(HYPODYN_DATA_DIR=str(tmp_path / "data"), HYPODYN_EMBEDDED_WORKERS="2",
                       HYPODYN_SWEEP_CHUNK_POINTS=str(POINTS))
     token = create_tenant(env, "e2e-sigterm")
     with Services(tmp_path) as services:
-        url = _serve(services, "serve1", env, tmp_path)
+        url = serve(services, "serve1", env, tmp_path)
         with HypodynClient(url, token) as hd:
             design = hd.create_design(REFERENCE_DESIGN)
             study_id = hd.submit_study(design["id"], SPEC)["id"]
@@ -51,7 +42,7 @@ def test_sigterm_lets_running_chunks_finish(tmp_path: Path) -> None:
         first.stop()  # SIGTERM to the server; SIGKILL only if it hangs
         services.started.clear()
 
-        url = _serve(services, "serve2", env, tmp_path)
+        url = serve(services, "serve2", env, tmp_path)
         with HypodynClient(url, token) as hd:
             study = hd.wait(study_id, timeout=STUDY_TIMEOUT_S, poll=0.2)
             runs = hd.runs(study_id)
