@@ -113,7 +113,7 @@ def points_table(records: Iterable[Mapping[str, Any]], meta: Mapping[str, str]) 
     else:
         table = pa.table({n: pa.array([], _EMPTY_TYPES.get(n, pa.string())) for n in names})
     units = {**point_units(), **{p: "SI" for p in params}}
-    return _with_metadata(table, {**meta, "hypodyn.table": "points",
+    return with_metadata(table, {**meta, "hypodyn.table": "points",
                                   "hypodyn.units": json.dumps(units)})
 
 
@@ -145,20 +145,24 @@ def tooth_histories_table(
         kind = types.get(name, pa.float64())
         columns[name] = pa.array(np.concatenate(chunks), kind) if chunks else pa.array([], kind)
     units = {"mesh_frequency_hz": "Hz", "sample": "", **TOOTH_HISTORY_COLUMNS}
-    return _with_metadata(pa.table(columns), {**meta, "hypodyn.table": "tooth_histories",
+    return with_metadata(pa.table(columns), {**meta, "hypodyn.table": "tooth_histories",
                                               "hypodyn.units": json.dumps(units)})
 
 
-def _with_metadata(table: pa.Table, meta: Mapping[str, str]) -> pa.Table:
+def with_metadata(table: pa.Table, meta: Mapping[str, str]) -> pa.Table:
+    """``table`` with ``meta`` (text values) added to its schema metadata."""
     return table.replace_schema_metadata({**(table.schema.metadata or {}),
                                           **{k.encode(): v.encode() for k, v in meta.items()}})
 
 
-def encode(table: pa.Table, fmt: ExportFormat) -> bytes:
-    """``table`` as Parquet (zstd; metadata kept) or CSV (header row; nulls empty) bytes."""
+def encode(table: pa.Table, fmt: ExportFormat, comments: Iterable[str] = ()) -> bytes:
+    """``table`` as Parquet (zstd; metadata kept) or CSV (header row; nulls empty) bytes. CSV
+    only: each of ``comments`` becomes a ``# …`` line above the header (units, provenance)."""
     buf = io.BytesIO()
     if fmt == "parquet":
         pq.write_table(table, buf, compression="zstd")
     else:
+        for line in comments:
+            buf.write(f"# {line}\n".encode())
         pa_csv.write_csv(table, buf)
     return buf.getvalue()

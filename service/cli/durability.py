@@ -242,9 +242,12 @@ def write_table(rows: list[dict[str, Any]], path: Path, metadata: dict[str, Any]
         writer.writerows(rows)
 
 
-def _report(
+def study_report(
     study: DurabilityStudy, out: Path | None, provenance: dict[str, str], notes: Sequence[str]
 ) -> dict[str, Any]:
+    """The JSON summary of a study (``--json``; the service stores the same): the worst tooth
+    per member, flank and mode, T_eq with its exponents, the K_v grid with its masks, the duty
+    (s, N·m, rpm); non-finite values as ``None``."""
     worst = []
     for r in study.damage:
         j = r.worst_tooth
@@ -283,6 +286,7 @@ def _report(
             "pinion_speed_rpm": kv.pinion_speed_rpm.tolist(),
             "pinion_torque": kv.pinion_torque.tolist(),
             "kv": [[_finite(x) for x in row] for row in kv.dynamic_factor.tolist()],
+            "simulated": kv.simulated.tolist(),
             "contact_loss": kv.contact_loss.tolist(),
             "tooth_contact_loss": kv.tooth_contact_loss.tolist(),
         },
@@ -389,7 +393,7 @@ def durability(
         }
         write_table(damage_rows(study, provenance), out, metadata)
         err_console.print(f"wrote {out}", highlight=False)
-    report = _report(study, out, provenance, notes)
+    report = study_report(study, out, provenance, notes)
     if json:
         print_json(report)
     else:
