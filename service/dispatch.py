@@ -7,7 +7,8 @@ with the deterministic task id ``<run_id>:<chunk>:<attempt>``; embedded mode han
 in-process thread pool running the same job functions the Celery tasks call.
 
 The reaper (:func:`reap_stale_runs`) requeues running runs whose lease-holding worker stopped
-beating, from their checkpoint, and re-dispatches outbox rows nobody sent. It runs every
+beating, from their checkpoint, does the same for durability analyses
+(:func:`reap_stale_analyses`), and re-dispatches outbox rows nobody sent. It runs every
 ``reaper_interval_s``: in a thread of the embedded pool, and in distributed mode in the main
 process of every Celery worker, on the worker's event-loop timer
 (``worker.celery_app.ReaperStep``; not a thread, so no lock is held across the pool's fork).
@@ -47,18 +48,24 @@ log = logging.getLogger(__name__)
 
 #: The Celery task that synthesizes and caches a dataset's mesh parameters.
 MESH_TASK = "hypodyn.synthesize_mesh"
-#: Queue of each task: short mesh work and long sweeps never share a worker pool (§4.2).
-TASK_QUEUES = {MESH_TASK: "mesh", RUN_CHUNK_TASK: "sweeps"}
+#: The Celery task that computes a durability analysis from stored tooth histories.
+DURABILITY_TASK = "hypodyn.durability"
+#: Queue of each task: short work (mesh synthesis, durability) and long sweeps never share a
+#: worker pool (§4.2).
+TASK_QUEUES = {MESH_TASK: "mesh", DURABILITY_TASK: "mesh", RUN_CHUNK_TASK: "sweeps"}
 #: Outbox rows sent per transaction.
 DISPATCH_BATCH = 200
 
 
 def task_id(message: models.OutboxMessage) -> str:
     """``<run_id>:<chunk>:<attempt>`` for a chunk (attempt: the run's dispatch generation),
-    the outbox row id otherwise."""
+    ``<analysis_id>:durability:<attempt>`` for a durability analysis, the outbox row id
+    otherwise."""
     p = message.payload
     if message.task == RUN_CHUNK_TASK:
         return f"{p['run_id']}:{p['chunk']}:{p['attempt']}"
+    if message.task == DURABILITY_TASK:
+        return f"{p['analysis_id']}:durability:{p['attempt']}"
     return str(message.id)
 
 
@@ -73,6 +80,16 @@ def enqueue_mesh_synthesis(session: Session, dataset_id: uuid.UUID, model: str =
     """Queue a mesh-parameter synthesis of a dataset (sent after the caller commits)."""
     message = models.OutboxMessage(task=MESH_TASK, payload={
         "dataset_id": str(dataset_id), "model": model, "torque": torque})
+    session.add(message)
+    return message
+
+
+def enqueue_durability(session: Session, analysis_id: uuid.UUID, generation: int
+                       ) -> models.OutboxMessage:
+    """Queue durability analysis ``analysis_id`` at dispatch ``generation`` (sent after the
+    caller commits)."""
+    message = models.OutboxMessage(task=DURABILITY_TASK, payload={
+        "analysis_id": str(analysis_id), "attempt": generation})
     session.add(message)
     return message
 
@@ -180,7 +197,38 @@ def reap_stale_runs(settings: Settings) -> int:
             else:
                 log.warning("run %s: %s; failed_resource", run_id, reason)
             reaped += 1
+    reaped += reap_stale_analyses(settings)
     dispatch_pending(settings)
+    return reaped
+
+
+def reap_stale_analyses(settings: Settings) -> int:
+    """Queue again (a new attempt) or fail past ``max_attempts`` the running durability
+    analyses whose worker has not beaten for ``heartbeat_timeout_s``; the number reaped. The
+    new messages are sent by the caller's :func:`dispatch_pending`."""
+    from service.durability import lock_analysis, requeue_analysis
+
+    cutoff = utcnow() - timedelta(seconds=settings.heartbeat_timeout_s)
+    table = models.DurabilityAnalysis
+    with session_factory(settings)() as session:
+        candidates = session.scalars(select(table.id).where(
+            table.state == "running", table.heartbeat_at < cutoff)).all()
+    reaped = 0
+    for analysis_id in candidates:
+        with write_session(settings) as session:
+            analysis = lock_analysis(session, analysis_id)
+            beat = None if analysis is None else _aware(analysis.heartbeat_at)
+            if (analysis is None or analysis.state != "running" or analysis.lease is None
+                    or beat is None or beat >= cutoff):
+                continue
+            reason = (f"worker {analysis.worker} silent for more than "
+                      f"{settings.heartbeat_timeout_s:g} s")
+            requeued = requeue_analysis(analysis, reason, settings.max_attempts)
+            if requeued:
+                enqueue_durability(session, analysis.id, analysis.generation)
+            log.warning("durability %s: %s; %s", analysis_id, reason,
+                        "requeued" if requeued else "failed")
+            reaped += 1
     return reaped
 
 
@@ -206,6 +254,10 @@ def run_job(settings: Settings, task: str, kwargs: dict[str, Any], attempt: int 
         if task == RUN_CHUNK_TASK:
             outcome = jobs.execute_chunk(settings, kwargs["run_id"], kwargs["chunk"],
                                          attempt=attempt)
+        elif task == DURABILITY_TASK:
+            from worker.durability import execute_durability
+
+            outcome = execute_durability(settings, kwargs["analysis_id"], attempt=attempt)
         else:
             outcome = jobs.synthesize_mesh(settings, **kwargs)
         log.info("%s %s: %s", task, kwargs, outcome)
@@ -216,6 +268,10 @@ def run_job(settings: Settings, task: str, kwargs: dict[str, Any], attempt: int 
             from worker.jobs import fail_unexpected
 
             fail_unexpected(settings, kwargs["run_id"], exc)
+        elif task == DURABILITY_TASK:
+            from worker.durability import fail_unexpected_analysis
+
+            fail_unexpected_analysis(settings, kwargs["analysis_id"], exc)
         return "failed"
 
 
@@ -261,6 +317,27 @@ def _recover(settings: Settings) -> None:
                     session, study, run, "the embedded pool restarted", settings.max_attempts):
                 continue
             add_chunk_message(session, run, run.chunks_done)
+        _recover_analyses(session, settings)
+
+
+def _recover_analyses(session: Session, settings: Settings) -> None:
+    """Durability analyses a previous embedded pool left live get a message again (a lease
+    left behind counts as a lost worker: a new attempt, or failed past max_attempts)."""
+    from service.durability import lock_analysis, requeue_analysis
+
+    pending = {str(p.get("analysis_id")) for p in session.scalars(
+        select(models.OutboxMessage.payload).where(
+            models.OutboxMessage.dispatched_at.is_(None),
+            models.OutboxMessage.task == DURABILITY_TASK))}
+    live = session.scalars(select(models.DurabilityAnalysis.id).where(
+        models.DurabilityAnalysis.state.in_(("queued", "running")))).all()
+    for analysis_id in live:
+        analysis = lock_analysis(session, analysis_id)
+        if analysis is None or str(analysis.id) in pending:
+            continue
+        if analysis.lease is None or requeue_analysis(analysis, "the embedded pool restarted",
+                                                      settings.max_attempts):
+            enqueue_durability(session, analysis.id, analysis.generation)
 
 
 def start_embedded_pool(settings: Settings) -> None:

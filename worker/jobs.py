@@ -378,10 +378,12 @@ def _lti(model: Any, mesh: RunMesh, freqs: FloatArray) -> ChunkResult:
 
 
 class Heartbeat:
-    """A thread refreshing ``heartbeat_at`` of a running run until stopped."""
+    """A thread refreshing ``heartbeat_at`` of a running run (or of another row with ``state``
+    and ``heartbeat_at``: ``model``, e.g. a durability analysis) until stopped."""
 
-    def __init__(self, settings: Settings, run_id: uuid.UUID) -> None:
-        self._settings, self._run_id = settings, run_id
+    def __init__(self, settings: Settings, run_id: uuid.UUID,
+                 model: type[models.Run] | type[models.DurabilityAnalysis] = models.Run) -> None:
+        self._settings, self._run_id, self._model = settings, run_id, model
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._beat, daemon=True,
                                         name=f"heartbeat-{run_id}")
@@ -399,8 +401,8 @@ class Heartbeat:
         while not self._stop.wait(interval):
             try:
                 with write_session(self._settings) as session:
-                    session.execute(update(models.Run).where(
-                        models.Run.id == self._run_id, models.Run.state == "running",
+                    session.execute(update(self._model).where(
+                        self._model.id == self._run_id, self._model.state == "running",
                     ).values(heartbeat_at=utcnow()))
             except Exception:  # a missed beat is not fatal; the reaper is the judge
                 log.warning("run %s: heartbeat failed", self._run_id, exc_info=True)

@@ -10,9 +10,9 @@ from typing import Any
 
 from sqlalchemy.exc import OperationalError
 
-from service.dispatch import MESH_TASK, attempt_of
+from service.dispatch import DURABILITY_TASK, MESH_TASK, attempt_of
 from service.studies import RUN_CHUNK_TASK
-from worker import jobs
+from worker import durability, jobs
 from worker.celery_app import app, app_settings
 
 log = logging.getLogger(__name__)
@@ -51,3 +51,21 @@ def synthesize_mesh(self: Any, dataset_id: str, model: str = "multi",
     except ValueError as exc:  # the solver's input errors
         log.warning("dataset %s (task %s): %s", dataset_id, self.request.id, exc)
         return "failed"
+
+
+@app.task(name=DURABILITY_TASK, bind=True, **RETRY)
+def durability_analysis(self: Any, analysis_id: str) -> str:
+    """Compute durability analysis ``analysis_id`` from its stored tooth histories (task id
+    ``<analysis_id>:durability:<attempt>``)."""
+    settings = app_settings(self.app)
+    try:
+        outcome = durability.execute_durability(settings, analysis_id,
+                                                attempt=attempt_of(self.request.id))
+    except OperationalError:
+        raise
+    except Exception as exc:
+        log.exception("durability %s (task %s)", analysis_id, self.request.id)
+        durability.fail_unexpected_analysis(settings, analysis_id, exc)
+        return "failed"
+    log.info("durability %s (task %s): %s", analysis_id, self.request.id, outcome)
+    return outcome

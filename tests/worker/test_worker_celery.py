@@ -59,6 +59,7 @@ def test_configuration_follows_the_reliability_checklist() -> None:
     assert conf["task_soft_time_limit"] < conf["task_time_limit"] < 600
     assert time_limits(8) == (6.0, 7.2)
     assert conf["task_routes"] == {"hypodyn.synthesize_mesh": {"queue": "mesh"},
+                                   "hypodyn.durability": {"queue": "mesh"},
                                    "hypodyn.run_chunk": {"queue": "sweeps"}}
     app = make_celery(settings, set_as_current=False)
     assert {(q.name, q.exchange.name, q.routing_key) for q in app.conf.task_queues} == {
