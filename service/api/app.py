@@ -16,7 +16,7 @@ from sqlalchemy import text
 from service.api.deps import SettingsDep
 from service.api.errors import register_error_handlers
 from service.api.middleware import BodyLimitMiddleware
-from service.api.routes import designs, ltca, results
+from service.api.routes import designs, durability, ltca, results
 from service.db.session import engine_for
 from service.export import hypodyn_version
 from service.schemas.common import Message, ValidationProblem
@@ -35,6 +35,8 @@ TAGS = [
     {"name": "ltca", "description": "LTCA uploads (neutral format) and their mesh parameters"},
     {"name": "studies", "description": "parameter studies and their runs"},
     {"name": "results", "description": "summary tables, tooth histories, exports and plots"},
+    {"name": "durability", "description": "fatigue damage, life, safety factors and K_v from "
+                                          "stored per-tooth force histories, computed by workers"},
     {"name": "health", "description": "liveness, mode and database reachability (open)"},
 ]
 #: Error responses every authenticated endpoint can give (documented once, on the router).
@@ -99,6 +101,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     if studies is not None:
         api.include_router(studies)
     api.include_router(results.router)
+    api.include_router(durability.router)
     app.include_router(api)
     app.include_router(_health_router())
     return app

@@ -224,7 +224,8 @@ def export_tooth_histories(study_id: uuid.UUID, session: SessionDep, project: Cu
                      f"study-{study.id}-tooth-histories.parquet")
 
 
-def _png(fig: Figure) -> Response:
+def png_response(fig: Figure) -> Response:
+    """``fig`` as an image/png response (100 dpi)."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
     return Response(buf.getvalue(), media_type="image/png")
@@ -244,7 +245,8 @@ def frequency_response_png(run_id: uuid.UUID, session: SessionDep, project: Curr
     for p in points:
         by_direction.setdefault(p.direction, []).append(_point(p))
     series = {d: [p.model_dump() for p in ps] for d, ps in by_direction.items()}
-    return _png(run_points_figure(series, title=f"run {run.index} of study {run.study_id}"))
+    title = f"run {run.index} of study {run.study_id}"
+    return png_response(run_points_figure(series, title=title))
 
 
 @router.get("/runs/{run_id}/plots/tooth-history.png", tags=["results"],
@@ -259,6 +261,6 @@ def tooth_history_png(run_id: uuid.UUID, session: SessionDep, project: CurrentPr
     if history is None:
         raise not_found("tooth history")
     samples = repository.tooth_history_array(session=session, history=history)
-    return _png(tooth_history_figure(samples[:, 1], samples[:, 2], samples[:, 3],
-                                     pair=history.pair,
-                                     mesh_frequency_hz=history.mesh_frequency_hz))
+    return png_response(tooth_history_figure(samples[:, 1], samples[:, 2], samples[:, 3],
+                                             pair=history.pair,
+                                             mesh_frequency_hz=history.mesh_frequency_hz))
