@@ -8,6 +8,8 @@
 ...     hd.wait(study["id"], timeout=600)
 ...     rows = hd.results(study["id"], filters=["dte_peak_to_peak>2e-6"])
 ...     hd.export(study["id"], Path("points.parquet"))
+...     analysis = hd.durability(study["id"], required_life_h=3000)  # waits for the worker
+...     damage = hd.damage_table(analysis["id"], miner="haibach")
 
 Every method returns the parsed JSON of the response (SI units) or raises
 :class:`HypodynError` carrying the status code and the server's ``detail``.
@@ -26,6 +28,8 @@ import httpx
 
 #: Study states after which nothing changes any more.
 TERMINAL_STUDY_STATES = frozenset({"completed", "failed", "cancelled"})
+#: Durability-analysis states after which nothing changes any more.
+TERMINAL_DURABILITY_STATES = frozenset({"succeeded", "failed"})
 #: Items fetched per request when a method collects every page.
 PAGE_SIZE = 1000
 
@@ -252,3 +256,78 @@ class HypodynClient:
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_bytes(content)
         return content
+
+    # -- durability ---------------------------------------------------------------------------
+
+    def durability(self, run_or_study_id: str, request: Mapping[str, Any] | Path | str | None
+                   = None, *, wait: bool = True, timeout: float = 600.0, poll: float = 0.5,
+                   **fields: Any) -> dict[str, Any]:
+        """Request a durability analysis of a study (every run) or, if no study has that id,
+        of a run; with ``wait`` poll until it has succeeded or failed and return it.
+
+        The body is ``request`` (a mapping, a JSON path or JSON text) updated with ``fields``
+        (``duty``, ``material``, ``stress_factors``, ``required_life_h``, ``wear_coefficient``,
+        ``miner_variants``, ``block_duration_s``, …; SI units, lives in h).
+        """
+        body = {**(_read(request) if request is not None else {}), **fields}
+        try:
+            created = self._json("POST", f"/studies/{run_or_study_id}/durability", json=body)
+        except HypodynError as exc:
+            if exc.status_code != 404 or exc.detail != "study not found":
+                raise
+            created = self._json("POST", f"/runs/{run_or_study_id}/durability", json=body)
+        if not wait:
+            result: dict[str, Any] = created
+            return result
+        return self.wait_durability(created["id"], timeout=timeout, poll=poll)
+
+    def durability_analysis(self, analysis_id: str) -> dict[str, Any]:
+        """The analysis: state, request, and once succeeded summary and provenance."""
+        result: dict[str, Any] = self._json("GET", f"/durability/{analysis_id}")
+        return result
+
+    def wait_durability(self, analysis_id: str, timeout: float = 600.0, poll: float = 0.5
+                        ) -> dict[str, Any]:
+        """Poll until the analysis has succeeded or failed (``TimeoutError`` after ``timeout``
+        seconds); the final analysis."""
+        deadline = time.monotonic() + timeout
+        while True:
+            analysis = self.durability_analysis(analysis_id)
+            if analysis["state"] in TERMINAL_DURABILITY_STATES:
+                return analysis
+            if time.monotonic() >= deadline:
+                raise TimeoutError(f"durability analysis {analysis_id} still "
+                                   f"{analysis['state']} after {timeout:g} s")
+            time.sleep(poll)
+
+    def damage_table(self, analysis_id: str, *, miner: str | None = None,
+                     member: str | None = None, flank: str | None = None,
+                     mode: str | None = None) -> list[dict[str, Any]]:
+        """The damage table (one row per Miner variant, member, flank, mode and tooth: damage
+        per block, life in h, safety factor; null = infinite), optionally filtered."""
+        params = [(k, v) for k, v in (("miner", miner), ("member", member), ("flank", flank),
+                                      ("mode", mode)) if v is not None]
+        return self._all(f"/durability/{analysis_id}/damage", params)
+
+    def load_distribution(self, analysis_id: str) -> dict[str, Any]:
+        """LDD/LRD of the duty: torque bin edges (N·m), time (s) and revolutions per bin."""
+        result: dict[str, Any] = self._json("GET", f"/durability/{analysis_id}/ldd")
+        return result
+
+    def kv_map(self, analysis_id: str) -> dict[str, Any]:
+        """K_v over torque × speed with contact-loss masks, and per simulated point."""
+        result: dict[str, Any] = self._json("GET", f"/durability/{analysis_id}/kv-map")
+        return result
+
+    def export_durability(self, analysis_id: str, path: Path | None = None,
+                          fmt: Literal["parquet", "csv"] | None = None) -> bytes:
+        """The damage table with units and provenance (Parquet schema metadata, or ``#``
+        lines above the CSV header); format from ``path``'s suffix, else Parquet."""
+        fmt = fmt or ("csv" if path is not None and path.suffix.lower() == ".csv"
+                      else "parquet")
+        return self._download(f"/durability/{analysis_id}/export.{fmt}", path)
+
+    def durability_plot(self, analysis_id: str, kind: Literal["damage", "kv-map"],
+                        path: Path | None = None) -> bytes:
+        """PNG: damage per tooth, or the K_v map."""
+        return self._download(f"/durability/{analysis_id}/plots/{kind}.png", path)

@@ -1,6 +1,6 @@
-"""``hypodyn serve``, ``hypodyn admin …`` and the client commands ``submit``, ``status`` and
-``results``, which talk to a server given by ``--server``/``--token`` or ``HYPODYN_SERVER``/
-``HYPODYN_TOKEN``.
+"""``hypodyn serve``, ``hypodyn admin …`` and the client commands ``submit``, ``status``,
+``results`` and ``durability-remote``, which talk to a server given by ``--server``/``--token``
+or ``HYPODYN_SERVER``/``HYPODYN_TOKEN``.
 
 A study file is JSON: ``{"design": <design object or path>, "spec": <StudySpec>}``, or
 ``"design_id"`` instead of ``"design"``; an optional ``"ltca": <path>`` is uploaded for the
@@ -41,6 +41,7 @@ def register(app: typer.Typer) -> None:
     app.command("submit")(submit)
     app.command("status")(status)
     app.command("results")(results)
+    app.command("durability-remote")(durability_remote)
 
 
 # --------------------------------------------------------------------------------------------
@@ -264,3 +265,65 @@ def _write_rows(rows: list[dict[str, Any]], out: Path, study: dict[str, Any],
     table = points_table((api_point_record(r) for r in rows), meta)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_bytes(encode(table, "csv" if out.suffix.lower() == ".csv" else "parquet"))
+
+
+def _request_file(path: Path) -> dict[str, Any]:
+    try:
+        body = json.loads(read_text(path, "request file"))
+    except json.JSONDecodeError as exc:
+        fail(f"{path}: not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}")
+    if not isinstance(body, dict):
+        fail(f"{path}: a durability request is a JSON object")
+    return body
+
+
+#: Columns of the worst-tooth table printed by ``durability-remote``.
+WORST_COLUMNS = ("miner", "member", "flank", "mode", "tooth", "damage_per_block", "life_h",
+                 "safety_factor", "max_stress_pa")
+
+
+def durability_remote(
+    target_id: Annotated[str, typer.Argument(help="study id (every run), or a run id")],
+    server: ServerOpt,
+    token: TokenOpt,
+    request: Annotated[Path | None, typer.Option(
+        "--request", help="JSON body: duty, material, stress_factors, required_life_h, "
+                          "wear_coefficient, miner_variants, block_duration_s")] = None,
+    out: Annotated[Path | None, typer.Option(
+        "--out", help="write the damage table here: .csv or .parquet")] = None,
+    timeout: Annotated[float, typer.Option("--timeout", help="wait limit, s")] = 600.0,
+    json: JsonOpt = False,
+) -> None:
+    """Durability on the server: queue an analysis of a finished study (or run), wait for the
+    worker, print the worst tooth per Miner variant, member, flank and mode, write the damage
+    table. The local `hypodyn durability FILE` reads a per-tooth Parquet file instead."""
+    if out is not None and out.suffix.lower() not in (".csv", ".parquet"):
+        fail(f"--out must end in .csv or .parquet, not {out.suffix!r}")
+    body = _request_file(request) if request is not None else {}
+    from service.client import HypodynError
+
+    with _client(server, token) as client:
+        try:
+            analysis = client.durability(target_id, body, timeout=timeout)
+        except HypodynError as exc:
+            fail(str(exc), code=1 if exc.status_code >= 500 else 2)
+        if analysis["state"] == "succeeded" and out is not None:
+            client.export_durability(analysis["id"], out)
+            err_console.print(f"wrote {out}", highlight=False)
+    if json:
+        print_json(analysis)
+    elif analysis["state"] == "succeeded":
+        summary = analysis["summary"]
+        table = Table(title=f"durability {analysis['id']}: worst teeth per block of "
+                            f"{summary['block_duration_s'] / 3600:g} h")
+        for col in WORST_COLUMNS:
+            table.add_column(col, justify="right")
+        for row in summary["worst"]:
+            table.add_row(*("∞" if row[c] is None else f"{row[c]:.4g}"
+                            if isinstance(row[c], float) else str(row[c])
+                            for c in WORST_COLUMNS))
+        console.print(table)
+    if analysis["state"] != "succeeded":
+        err_console.print(f"durability {analysis['id']} {analysis['state']}: "
+                          f"{analysis['error']}", highlight=False)
+        raise typer.Exit(1)
