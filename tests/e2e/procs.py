@@ -173,6 +173,7 @@ class Services:
 
     log_dir: Path
     started: list[Service] = field(default_factory=list)
+    stopped: list[Service] = field(default_factory=list)
 
     def __enter__(self) -> Services:
         return self
@@ -196,27 +197,33 @@ class Services:
         self.started.append(service)
         return service
 
+    def stop(self, service: Service) -> None:
+        """Stop one service now (SIGTERM, then SIGKILL); its log stays in :meth:`logs`."""
+        self.started.remove(service)
+        self.stopped.append(service)
+        service.stop()
+
     def stop_all(self) -> None:
         errors = []
         while self.started:
-            service = self.started.pop()
+            service = self.started[-1]
             try:
-                service.stop()
+                self.stop(service)
             except (AssertionError, subprocess.TimeoutExpired) as exc:
                 errors.append(f"{service.name}: {exc}")
         assert not errors, "; ".join(errors)
 
     def assert_clean_logs(self) -> None:
-        """No service logged a traceback or an ERROR/CRITICAL record."""
-        for service in self.started:
+        """No service, running or stopped, logged a traceback or an ERROR/CRITICAL record."""
+        for service in [*self.stopped, *self.started]:
             text = service.log_text()
             found = TROUBLE.search(text)
             assert found is None, (f"{service.name} logged trouble at offset {found.start()}:"
                                    f"\n{text[max(0, found.start() - 500):found.start() + 3000]}")
 
     def logs(self) -> str:
-        """The tail of every service's log, for a failure report."""
-        return "\n".join(s.tail() for s in self.started)
+        """The tail of every service's log (stopped ones first), for a failure report."""
+        return "\n".join(s.tail() for s in [*self.stopped, *self.started])
 
     def wait(self, what: str, ready: Callable[[], T | None], timeout: float,
              poll: float = 0.2) -> T:

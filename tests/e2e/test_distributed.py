@@ -43,7 +43,8 @@ def test_scenario_in_distributed_mode(distributed: Stack, tmp_path: Path) -> Non
     assert pids <= pools[0] | pools[1], (pids, pools)  # computed by the workers only
     assert all(pids & pool for pool in pools), (pids, pools)  # and by both of them
     _drained(DRAIN_TIMEOUT_S)
-    serve_log = distributed.services.started[-1].log_text()
+    (server,) = [s for s in distributed.services.started if s.name == "serve"]
+    serve_log = server.log_text()
     assert "run_chunk" not in serve_log, serve_log[-2000:]
     distributed.services.assert_clean_logs()
     print(f"\ndistributed: {len(report.snapshots)} progress polls, "

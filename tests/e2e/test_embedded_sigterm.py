@@ -39,8 +39,7 @@ def test_sigterm_lets_running_chunks_finish(tmp_path: Path) -> None:
                 r["state"] == "running" for r in hd.runs(study_id)) else None,
                 IN_FLIGHT_TIMEOUT_S, poll=0.05)
         (first,) = services.started
-        first.stop()  # SIGTERM to the server; SIGKILL only if it hangs
-        services.started.clear()
+        services.stop(first)  # SIGTERM to the server; SIGKILL only if it hangs
 
         url = serve(services, "serve2", env, tmp_path)
         with HypodynClient(url, token) as hd:
