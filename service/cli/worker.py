@@ -34,6 +34,9 @@ def worker(
     concurrency: Annotated[int | None, typer.Option(
         "--concurrency", "-c", help="pool processes (default: the CPU count)")] = None,
     loglevel: Annotated[str, typer.Option("--loglevel", "-l", help="log level")] = "INFO",
+    hostname: Annotated[str | None, typer.Option(
+        "--hostname", "-n", help="node name, e.g. sweeps1@%h (default: celery@<host>); give "
+        "each worker on one host its own")] = None,
 ) -> None:
     """Start a Celery worker (HYPODYN_BROKER_URL, HYPODYN_DATABASE_URL from the environment).
 
@@ -56,6 +59,8 @@ def worker(
     argv = ["worker", f"--queues={','.join(names)}", f"--loglevel={loglevel}"]
     if concurrency is not None:
         argv.append(f"--concurrency={concurrency}")
+    if hostname is not None:
+        argv.append(f"--hostname={hostname}")
     app.worker_main(argv)
 
 
