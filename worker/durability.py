@@ -103,7 +103,7 @@ def load_inputs(settings: Settings, claim: AnalysisClaim) -> DurabilityInputs:
             rows = session.execute(
                 select(models.ToothHistory.id, models.ArrayBlob)
                 .join(models.ArrayBlob, models.ArrayBlob.id == models.ToothHistory.blob_id)
-                .where(models.ToothHistory.id.in_(ids[k:k + READ_BATCH]))).tuples()
+                .where(models.ToothHistory.id.in_(ids[k:k + READ_BATCH])))
             for hid, blob in rows:
                 histories[hid] = np.asarray(load_array(blob), dtype=np.float64).reshape(-1, 4)
         provenance = target_provenance(target, session.get_one(models.Design, study.design_id))

@@ -1,5 +1,6 @@
 """Real Celery: two ``celery -A worker.celery_app worker`` processes on Redis (DB 3) and the
-PostgreSQL test database. A study submitted through the outbox completes; SIGKILL of a whole
+PostgreSQL test database. A study submitted through the outbox completes, and so does a
+durability analysis of it on the mesh queue; SIGKILL of a whole
 worker, or of one prefork pool child, in the middle of a sweep still leaves every point
 stored exactly once with bounded attempts. No eager mode, no mocks."""
 
@@ -26,12 +27,14 @@ from worker_helpers import (
     nltv_spec,
     project_root,
     runs_of,
+    torque_study_spec,
     wait_for_study,
 )
 
 from service.db import models
-from service.db.session import write_session
-from service.dispatch import enqueue_mesh_synthesis
+from service.db.session import session_factory, write_session
+from service.dispatch import dispatch_pending, enqueue_mesh_synthesis
+from service.durability import DurabilityRequest, submit_durability
 from service.settings import Settings
 from worker.celery_app import celery_config, make_celery, time_limits
 
@@ -200,6 +203,31 @@ def test_study_completes_on_two_real_workers(workers: tuple[Settings, list[Worke
     assert _assert_attempts_bounded(settings, study_id) == [1] * 8
     hosts = {r.worker.split("/")[0] for r in runs_of(settings, study_id)}
     assert len(hosts) == 2, hosts  # both workers took runs
+    _drained(_redis(), timeout=5)
+
+
+def test_durability_is_computed_by_a_real_worker(workers: tuple[Settings, list[Worker]],
+                                                submit: Submit) -> None:
+    settings, started = workers
+    study_id = submit(settings, torque_study_spec())
+    assert wait_for_study(settings, study_id, timeout=60) == "completed"
+    with write_session(settings) as session:
+        analysis = submit_durability(session, study=session.get_one(models.Study, study_id),
+                                     run=None, request=DurabilityRequest())
+        analysis_id = analysis.id
+    assert dispatch_pending(settings) == 1  # to the mesh queue, after the commit
+    deadline = time.monotonic() + 60
+    while True:
+        with session_factory(settings)() as session:
+            row = session.get_one(models.DurabilityAnalysis, analysis_id)
+        if row.state in ("succeeded", "failed"):
+            break
+        assert time.monotonic() < deadline, row.state
+        time.sleep(0.1)
+    assert (row.state, row.attempts, row.error) == ("succeeded", 1, "")
+    pid = int(row.worker.split(":")[1].split("/")[0])
+    assert pid in {c for w in started for c in w.children()}  # a pool child computed it
+    assert count(settings, models.DurabilityDamage, analysis_id=analysis_id) == 2 * 208
     _drained(_redis(), timeout=5)
 
 

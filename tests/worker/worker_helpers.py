@@ -94,6 +94,18 @@ def nltv_spec(*, n_runs: int = 8, n: int = 4, mode: str = "independent",
     }
 
 
+def torque_study_spec(torques: tuple[float, ...] = (200.0, 400.0), n: int = 2,
+                      record_cycles: int = 8) -> dict[str, Any]:
+    """An NLTV study of the reference design at several torques (nothing else varied), built-in
+    LTCA multi-point mesh, ``n`` mesh frequencies from 500 to 1750 Hz: durability's input."""
+    return {
+        "name": "torques", "mesh": {"kind": "builtin"},
+        "analysis": {"kind": "nltv", "record_cycles": record_cycles,
+                     "sweep": {"start_hz": 500.0, "stop_hz": 1750.0, "n": n}},
+        "space": {"kind": "list", "parameters": {"operating.pinion_torque": list(torques)}},
+    }
+
+
 def wait_for_study(settings: Settings, study_id: uuid.UUID, timeout: float = 60.0,
                    states: tuple[str, ...] = ("completed", "failed", "cancelled")) -> str:
     """Poll until the study reaches one of ``states``; its state (AssertionError on timeout)."""
