@@ -404,7 +404,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--min-steps",
         type=int,
         default=None,
-        help="NltvOptions.min_steps_per_cycle (default: the solver's default, 128)",
+        help="NltvOptions.min_steps_per_cycle (default: the solver default)",
     )
     p.add_argument("--baseline-points", type=int, default=6, help="points for the baseline")
     p.add_argument("--method", choices=("RK45", "DOP853"), default="RK45")
