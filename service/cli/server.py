@@ -69,8 +69,13 @@ def serve(
     embedded = settings.mode == "embedded"
     if embedded:
         start_embedded_pool(settings)
+    app = create_app(settings)
+    if embedded:
+        # uvicorn re-raises SIGTERM after its graceful shutdown, so a finally would never run:
+        # stop the pool (letting running chunks finish) in the app's own shutdown instead
+        app.router.add_event_handler("shutdown", stop_embedded_pool)
     try:
-        uvicorn.run(create_app(settings), host=host, port=port, log_level=log_level)
+        uvicorn.run(app, host=host, port=port, log_level=log_level)
     finally:
         if embedded:
             stop_embedded_pool()
