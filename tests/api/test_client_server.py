@@ -145,3 +145,51 @@ def test_client_and_cli_against_a_running_server(server: tuple[str, str], tmp_pa
     denied = CliRunner(env={"HYPODYN_SERVER": url, "HYPODYN_TOKEN": "wrong"}).invoke(
         cli, ["status", study_id])
     assert denied.exit_code == 2 and "missing or invalid bearer token" in denied.output
+
+
+def _readme_block(name: str) -> str:
+    """The fenced code block after ``<!-- durability-pipeline:NAME -->`` in README.md."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    after = text.split(f"<!-- durability-pipeline:{name} -->", 1)[1]
+    return after.split("```", 2)[1].split("\n", 1)[1]
+
+
+def _checkout_view(path: Path) -> Path:
+    """A folder where the README's relative paths (docs/, solver/) resolve, outputs land."""
+    path.mkdir()
+    for name in ("docs", "solver"):
+        (path / name).symlink_to(ROOT / name)
+    return path
+
+
+def test_readme_durability_pipeline_runs_as_written(server: tuple[str, str], tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    url, token = server
+    lines = _readme_block("bash").splitlines()
+    assert lines[0].startswith("export HYPODYN_SERVER=")  # the placeholders: set below
+    shell = _checkout_view(tmp_path / "shell")
+    env = {**os.environ, "HYPODYN_SERVER": url, "HYPODYN_TOKEN": token, "PYTHONPATH": str(ROOT),
+           "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    done = subprocess.run(["bash", "-euo", "pipefail", "-c", "\n".join(lines[1:])], cwd=shell,
+                          env=env, capture_output=True, text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    page = json.loads(done.stdout[done.stdout.rindex('{"data"'):])
+    assert page["count"] == 22 and {r["mode"] for r in page["data"]} == {"bending", "contact"}
+    assert all(r["damage_per_block"] > 0 and r["block_duration_s"] == 3600
+               for r in page["data"])
+    csv_text = (shell / "damage.csv").read_text()
+    assert csv_text.startswith("# hypodyn.version: ") and "# hypodyn.units: " in csv_text
+    table = pq.read_table(shell / "damage.parquet")
+    assert table.num_rows == 2 * 208 and b"hypodyn.provenance" in table.schema.metadata
+    assert (shell / "kv-map.png").read_bytes().startswith(b"\x89PNG")
+
+    client_dir = _checkout_view(tmp_path / "client")
+    monkeypatch.chdir(client_dir)
+    monkeypatch.setenv("HYPODYN_SERVER", url)
+    monkeypatch.setenv("HYPODYN_TOKEN", token)
+    scope: dict[str, object] = {}
+    exec(compile(_readme_block("python"), "README.md", "exec"), scope)
+    kv = scope["kv"]
+    assert isinstance(kv, dict) and kv["pinion_torque"] == [200.0, 400.0]
+    assert len(kv["dynamic_factor"]) == 2 and len(kv["dynamic_factor"][0]) == 2
+    assert pq.read_table(client_dir / "damage.parquet").num_rows == 2 * 208
