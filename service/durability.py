@@ -316,13 +316,14 @@ def _variant(design: models.Design, run: models.Run) -> Design:
     return apply_parameters(base, run.parameters)
 
 
-def _run_torque(run: models.Run, spec: StudySpec, variant: Design) -> float:
-    """The torque the run was simulated at, N·m (its summary's, else the spec's rule)."""
-    summary = run.summary or {}
-    torque = summary.get("pinion_torque")
-    if isinstance(torque, int | float) and not isinstance(torque, bool) and torque > 0:
-        return float(torque)
-    return spec.mesh.torque if spec.mesh.torque is not None else variant.operating.pinion_torque
+def _run_torque(run: models.Run, spec: StudySpec, design: Design) -> float:
+    """The torque the run was simulated at, N·m: its summary's, else the spec's rule (the
+    mesh torque, else the run's ``operating.pinion_torque``, else the design's)."""
+    for torque in ((run.summary or {}).get("pinion_torque"), spec.mesh.torque,
+                   run.parameters.get(TORQUE_PATH)):
+        if isinstance(torque, int | float) and not isinstance(torque, bool) and torque > 0:
+            return float(torque)
+    return design.operating.pinion_torque
 
 
 @dataclass(frozen=True, eq=False)

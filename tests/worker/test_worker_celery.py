@@ -215,7 +215,7 @@ def test_durability_is_computed_by_a_real_worker(workers: tuple[Settings, list[W
         analysis = submit_durability(session, study=session.get_one(models.Study, study_id),
                                      run=None, request=DurabilityRequest())
         analysis_id = analysis.id
-    assert dispatch_pending(settings) == 1  # to the mesh queue, after the commit
+    dispatch_pending(settings)  # to the mesh queue (or a worker's reaper sends it first)
     deadline = time.monotonic() + 60
     while True:
         with session_factory(settings)() as session:
