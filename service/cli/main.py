@@ -13,6 +13,8 @@ import numpy as np
 import typer
 from rich.table import Table
 
+from service.cli import server as server_cli
+from service.cli import worker as worker_cli
 from service.cli.common import (
     MeshModel,
     StiffnessDefinition,
@@ -25,6 +27,7 @@ from service.cli.common import (
     save_figure,
 )
 from service.cli.demo import run_demo
+from service.cli.durability import durability
 from service.cli.ltca import ltca_app
 from service.cli.nltv import nltv
 from service.cli.reports import frequency_table_csv, mesh_rows, modes_payload
@@ -34,11 +37,9 @@ from solver.model import build_model
 app = typer.Typer(help=__doc__, no_args_is_help=True, add_completion=False)
 app.add_typer(ltca_app, name="ltca")
 app.command("nltv")(nltv)
-# service commands: API/admin/client (service/cli/server.py) and workers/studies
-# (service/cli/worker.py) register themselves below, one line each.
-app.command("durability")(__import__("service.cli.durability", fromlist=["_"]).durability)
-__import__("service.cli.server", fromlist=["_"]).register(app)
-__import__("service.cli.worker", fromlist=["_"]).register(app)
+app.command("durability")(durability)
+server_cli.register(app)    # serve, admin, submit, status, results, durability-remote
+worker_cli.register(app)    # worker, study run
 
 DesignArg = Annotated[Path, typer.Argument(help="design JSON file (SI units)")]
 LtcaOpt = Annotated[Path | None, typer.Option("--ltca", help="LTCA file, neutral format")]
