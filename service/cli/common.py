@@ -21,7 +21,7 @@ from solver.mesh_params import MeanMesh, MeshTable, constant_mesh
 from solver.synthesis import SynthesisOptions, synthesize
 
 console = Console()
-err_console = Console(stderr=True)
+err_console = Console(stderr=True, soft_wrap=True)  # errors and logs are never re-wrapped
 
 
 class MeshModel(StrEnum):
