@@ -168,19 +168,22 @@ class Support(_Model):
     column are zero (torsion is carried by the shafts, not by the bearings).
     """
 
-    stiffness: (
-        tuple[Positive, Positive, Positive, Positive, Positive]
-        | tuple[tuple[float, float, float, float, float, float], ...]
-    )
+    stiffness: tuple[float, ...] | tuple[tuple[float, ...], ...]
 
     @field_validator("stiffness")
     @classmethod
     def _matrix(cls, v: Any) -> Any:
-        if len(v) == 5 and all(isinstance(x, float) for x in v):
+        expected = "5 diagonal terms [k_x, k_y, k_z, k_θx, k_θy] or a 6×6 matrix"
+        if all(isinstance(x, float) for x in v):
+            if len(v) != 5:
+                raise ValueError(f"must be {expected}, got {len(v)} numbers")
+            if any(x <= 0.0 for x in v):
+                raise ValueError("the 5 diagonal terms must be positive")
             return v
+        shapes = {len(row) for row in v}
+        if len(v) != 6 or shapes != {6}:
+            raise ValueError(f"must be {expected}, got {len(v)} rows of {sorted(shapes)} terms")
         k = np.array(v, dtype=np.float64)
-        if k.shape != (6, 6):
-            raise ValueError(f"must be 5 diagonal terms or a 6×6 matrix, got shape {k.shape}")
         scale = float(np.max(np.abs(k)))
         if scale == 0.0 or float(np.max(np.abs(k - k.T))) > 1e-9 * scale:
             raise ValueError("the 6×6 stiffness matrix must be symmetric and non-zero")
@@ -191,8 +194,7 @@ class Support(_Model):
         lam = np.linalg.eigvalsh(k[:5, :5])
         if lam[0] < -1e-9 * scale:
             raise ValueError(
-                f"the 6×6 stiffness matrix is not positive semi-definite (λ_min={lam[0]:.3g})"
-            )
+                f"the 6×6 stiffness matrix is not positive semi-definite (λ_min={lam[0]:.3g})")
         return v
 
     def matrix(self) -> FloatArray:
