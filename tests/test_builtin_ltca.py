@@ -8,7 +8,6 @@ bands of physics.md §6; input validation.
 
 from __future__ import annotations
 
-import importlib.util
 import math
 from typing import Any
 
@@ -428,8 +427,6 @@ def test_cell_pressure_follows_hertz_line_contact() -> None:
 
 
 def test_output_passes_the_format_validator(ref: Design, variant: tuple[str, LtcaData]) -> None:
-    if importlib.util.find_spec("solver.ltca.format") is None:
-        pytest.skip("solver/ltca/format.py (the format validator) is not in this checkout yet")
     from solver.ltca.format import validate
 
     _, data = variant

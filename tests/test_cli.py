@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -153,7 +152,6 @@ def test_missing_mesh_source_is_explained(tmp_path: Path) -> None:
     assert code == 2 and "give --ltca FILE or --synthetic" in err
 
 
-@pytest.mark.skipif(shutil.which("hypodyn") is None, reason="hypodyn is not installed")
 def test_installed_demo_runs_end_to_end(tmp_path: Path) -> None:
     result = subprocess.run(
         ["hypodyn", "demo", "--out", str(tmp_path), "--json"],

@@ -79,7 +79,7 @@ def _assert_same_counts(a: CycleSpectrum, b: CycleSpectrum) -> None:
 
 
 def test_t1_astm_half_cycles_match_the_rainflow_package() -> None:
-    rainflow = pytest.importorskip("rainflow")
+    import rainflow
     expected = [(3.0, 0.5), (4.0, 1.5), (6.0, 0.5), (8.0, 1.0), (9.0, 0.5)]
     assert count_cycles(ASTM).range_counts() == expected
     assert rainflow.count_cycles(ASTM) == expected
@@ -96,7 +96,7 @@ def test_t1_cycles_keep_valley_peak_and_mean() -> None:
 def test_t2_periodic_residue_closes_every_cycle_like_fatpack() -> None:
     s = count_cycles(ASTM, residue="periodic")
     assert s.range_counts() == [(3.0, 1.0), (4.0, 1.0), (7.0, 1.0), (9.0, 1.0)]
-    fatpack = pytest.importorskip("fatpack")
+    import fatpack
     fine = np.sort(fatpack.find_rainflow_ranges(np.array(ASTM), k=100000))
     np.testing.assert_allclose(fine, [3.0, 4.0, 7.0, 9.0], atol=14.0 / 1e5)
     coarse = np.sort(fatpack.find_rainflow_ranges(np.array(ASTM), k=64))
@@ -108,7 +108,7 @@ def test_t3_pulse_train_gives_one_cycle_per_pass_with_range_equal_to_peak() -> N
     s = count_pass_train([_pulse(p) for p in peaks])
     assert s.range_counts() == [(900.0, 1.0), (1000.0, 2.0), (1100.0, 1.0), (1200.0, 1.0)]
     np.testing.assert_array_equal(s.valley, 0.0)
-    fatpack = pytest.importorskip("fatpack")
+    import fatpack
     ranges = np.sort(
         fatpack.find_rainflow_ranges(np.concatenate([_pulse(p) for p in peaks]), k=2000)
     )
@@ -240,7 +240,7 @@ def test_t9_miner_damage_life_and_cycles() -> None:
 
 
 def test_t9_matches_fatpack_linear_endurance_curve() -> None:
-    fatpack = pytest.importorskip("fatpack")
+    import fatpack
     curve = fatpack.LinearEnduranceCurve(500.0)
     curve.Nc, curve.m = 3e6, 8.738
     ours = miner_damage(T9_SPECTRUM, replace(T9_CURVE, slope=8.738))

@@ -66,9 +66,7 @@ def light_point(design: Design) -> tuple[NltvSystem, SteadyState]:
 
 
 def _multi_table(design: Design) -> MeshTable:
-    builtin = pytest.importorskip(
-        "solver.ltca.builtin", reason="the built-in LTCA (time-varying multi-point mesh) is absent"
-    )
+    from solver.ltca import builtin
     from solver.synthesis import synthesize
 
     return synthesize(builtin.generate_ltca(design, [300.0]), design, model="multi")

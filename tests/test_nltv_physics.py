@@ -11,7 +11,6 @@ window), with time from the start of the recording, where the TE phase is zero.
 
 from __future__ import annotations
 
-import importlib.util
 import re
 from dataclasses import dataclass, replace
 
@@ -44,7 +43,6 @@ from solver.nltv.steady import CHUNK_CYCLES, SteadyState, solve_point
 from solver.nltv.system import NltvOptions, NltvSystem, build_nltv_system
 from solver.nltv.tables import MeshTimeTables, tables_from_mean
 
-HAVE_BUILTIN_LTCA = importlib.util.find_spec("solver.ltca.builtin") is not None
 LIGHT_TORQUE = 50.0  # N·m, the light-load case of physics.md §6.2
 TE = 1e-6  # m, the unit TE of physics.md §6.2
 
@@ -568,7 +566,6 @@ def ltca_multi_system(design: Design) -> NltvSystem:
     return build_nltv_system(design, table)
 
 
-@pytest.mark.skipif(not HAVE_BUILTIN_LTCA, reason="solver.ltca.builtin is not available")
 @pytest.mark.parametrize("frequency", [1000.0, 3270.0])
 def test_halving_dt_keeps_rms_multi_point_ltca(ltca_multi_system: NltvSystem,
                                                frequency: float) -> None:
@@ -591,15 +588,11 @@ def test_halving_dt_keeps_rms_contact_loss(design: Design, frequency: float) -> 
 def test_split_run_restart_is_bitwise(design: Design) -> None:
     """§7.18: stopping at an arbitrary cycle and restarting from the saved state reproduces
     the uninterrupted run bit for bit (the integrator is deterministic and stateless)."""
-    if HAVE_BUILTIN_LTCA:
-        from solver.ltca.builtin import generate_ltca
-        from solver.synthesis import synthesize
+    from solver.ltca.builtin import generate_ltca
+    from solver.synthesis import synthesize
 
-        mesh = synthesize(generate_ltca(design, [300.0]), design, model="multi")
-        system = build_nltv_system(design, mesh, pinion_torque=LIGHT_TORQUE)
-    else:
-        system = build_nltv_system(design, constant_mesh(design),
-                                   te_amplitude=np.array([2e-6 + 0j]), pinion_torque=LIGHT_TORQUE)
+    mesh = synthesize(generate_ltca(design, [300.0]), design, model="multi")
+    system = build_nltv_system(design, mesh, pinion_torque=LIGHT_TORQUE)
     f = 3270.0
     plain = {"shooting": False, "warmup_cycles": 0, "max_cycles": 10}
     # each solve integrates one chunk of CHUNK_CYCLES cycles, then records

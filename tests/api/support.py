@@ -51,7 +51,7 @@ def make_settings(kind: str, data_dir: Path, database: str = PG_DATABASE) -> Set
     url = None
     if kind == "postgresql":
         if not pg_available():
-            pytest.skip(f"PostgreSQL not reachable at {PG_SERVER}")
+            pytest.fail(f"PostgreSQL not reachable at {PG_SERVER}")
         url = recreate_pg_database(database)
     return Settings(data_dir=data_dir, database_url=url, broker_url=None,
                     max_upload_bytes=UPLOAD_LIMIT, embedded_workers=1)

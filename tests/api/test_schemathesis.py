@@ -8,13 +8,11 @@ from __future__ import annotations
 import os
 from typing import Any
 
-import pytest
+import schemathesis
 from hypothesis import HealthCheck, given, settings
 
 from tests.api.factories import design_body, insert_results, ltca_csv
 from tests.api.support import Api
-
-schemathesis = pytest.importorskip("schemathesis")
 
 #: Examples per operation: few, to keep the suite fast; HYPODYN_FUZZ_EXAMPLES=200 digs deeper.
 MAX_EXAMPLES = int(os.environ.get("HYPODYN_FUZZ_EXAMPLES", "6"))

@@ -4,21 +4,14 @@ here (no pool is started in-process); execution is covered by the client/server 
 
 from __future__ import annotations
 
-import importlib.util
 from typing import Any
 
-import pytest
 from sqlalchemy import update
 
 from service.db.models import Run, Study
 from service.db.session import write_session
 from tests.api.factories import design_body, ltca_csv
 from tests.api.support import Api, row_counts
-
-pytestmark = pytest.mark.skipif(
-    importlib.util.find_spec("service.studies") is None
-    or importlib.util.find_spec("service.dispatch") is None,
-    reason="service.studies not yet available")
 
 REUSED_KEY = {"detail": "Idempotency-Key was already used for a different study"}
 

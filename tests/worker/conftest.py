@@ -31,7 +31,7 @@ from service.studies import StudySpec, submit_study
 def pg_database(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Settings]:
     """Settings of the migrated PostgreSQL test database (recreated per session)."""
     if not pg_available():
-        pytest.skip(f"PostgreSQL not reachable at {PG_SERVER}")
+        pytest.fail(f"PostgreSQL not reachable at {PG_SERVER}")
     recreate_pg()
     settings = Settings(data_dir=tmp_path_factory.mktemp("pg"), database_url=PG_URL,
                         **TEST_SETTINGS)

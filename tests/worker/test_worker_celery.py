@@ -74,7 +74,7 @@ def _redis() -> redis.Redis:
     try:
         client.ping()
     except redis.exceptions.ConnectionError:
-        pytest.skip(f"Redis not reachable at {REDIS_URL}")
+        pytest.fail(f"Redis not reachable at {REDIS_URL}")
     return client
 
 
