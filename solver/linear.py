@@ -30,9 +30,9 @@ from solver.model import (
     TH_PZ,
     HypoidModel,
     build_model,
-    frozen_array,
     undamped_modes,
 )
+from solver.readonly import freeze_fields
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
@@ -46,11 +46,6 @@ RIGID_MODE_TOLERANCE = 1e-6
 TILT_ENERGY_SHARE = 0.1
 #: |whirl ratio| below this is reported as no whirl (planar mode).
 WHIRL_TOLERANCE = 1e-6
-
-
-def _freeze(obj: object, names: tuple[str, ...], dtype: type = np.float64) -> None:
-    for name in names:
-        object.__setattr__(obj, name, frozen_array(getattr(obj, name), dtype))
 
 
 # --------------------------------------------------------------------------------------------
@@ -87,7 +82,7 @@ class ModalResult:
     dominant_dof: tuple[str, ...]
 
     def __post_init__(self) -> None:
-        _freeze(
+        freeze_fields(
             self,
             (
                 "natural_frequencies_hz",
@@ -212,12 +207,12 @@ class CampbellResult:
     shapes: ComplexArray
 
     def __post_init__(self) -> None:
-        _freeze(
+        freeze_fields(
             self,
             ("pinion_speeds", "natural_frequencies_hz", "damped_frequencies_hz", "damping_ratios"),
         )
-        _freeze(self, ("eigenvalues", "shapes"), np.complex128)
-        _freeze(self, ("whirl",), np.int64)
+        freeze_fields(self, ("eigenvalues", "shapes"), np.complex128)
+        freeze_fields(self, ("whirl",), np.int64)
         n = self.pinion_speeds.shape[0]
         if self.eigenvalues.shape != (n, N_DOF) or self.shapes.shape != (n, N_DOF, N_DOF):
             raise ValueError("CampbellResult arrays must be (n_speed, 14) and (n_speed, 14, 14)")
@@ -403,8 +398,8 @@ class FrequencyResponse:
     line_of_action: FloatArray
 
     def __post_init__(self) -> None:
-        _freeze(self, ("mesh_frequencies_hz", "excitation_frequencies_hz", "line_of_action"))
-        _freeze(
+        freeze_fields(self, ("mesh_frequencies_hz", "excitation_frequencies_hz", "line_of_action"))
+        freeze_fields(
             self,
             (
                 "te",
@@ -562,8 +557,8 @@ class ContactLossBand:
     intervals: tuple[tuple[float, float], ...]
 
     def __post_init__(self) -> None:
-        _freeze(self, ("mesh_frequencies_hz",))
-        _freeze(self, ("mask",), np.bool_)
+        freeze_fields(self, ("mesh_frequencies_hz",))
+        freeze_fields(self, ("mask",), np.bool_)
 
 
 def contact_loss_band(freq_response: FrequencyResponse, mean_force: float) -> ContactLossBand:
@@ -634,7 +629,8 @@ class ModelComparison:
     stiffness_difference_relative: float
 
     def __post_init__(self) -> None:
-        _freeze(self, ("angular_dte_difference", "net_force_difference", "stiffness_difference"))
+        freeze_fields(self, ("angular_dte_difference", "net_force_difference",
+                             "stiffness_difference"))
 
 
 def _differences(multi: ComplexArray, single: ComplexArray) -> tuple[FloatArray, float]:

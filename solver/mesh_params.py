@@ -11,24 +11,19 @@ Shapes: ``n_roll`` roll angles over one mesh cycle, ``n_if`` interfaces.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
 
 from solver.design import Design
 from solver.geometry import directional_vector
+from solver.readonly import readonly
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
 IntArray = npt.NDArray[np.int64]
 MeshKind = Literal["single", "multi"]
-
-
-def _ro(a: npt.ArrayLike, dtype: type = np.float64) -> npt.NDArray[Any]:
-    arr: npt.NDArray[Any] = np.array(a, dtype=dtype, copy=True)
-    arr.flags.writeable = False
-    return arr
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,9 +80,9 @@ class MeanMesh:
             "line_of_action",
             "mesh_point",
         ):
-            set_(self, name, _ro(getattr(self, name)))
-        set_(self, "pairs", _ro(self.pairs, np.int64))
-        set_(self, "te_harmonics", _ro(self.te_harmonics, np.complex128))
+            set_(self, name, readonly(getattr(self, name)))
+        set_(self, "pairs", readonly(self.pairs, np.int64))
+        set_(self, "te_harmonics", readonly(self.te_harmonics, np.complex128))
         n = self.pairs.shape[0]
         expected = {
             "h_pinion": (n, 6),

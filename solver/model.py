@@ -33,6 +33,7 @@ import scipy.linalg
 from solver.design import Design, RigidBody, Support
 from solver.errors import SolverInputError
 from solver.mesh_params import MeanMesh
+from solver.readonly import readonly as frozen_array
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -62,13 +63,6 @@ DOF_LABELS: tuple[str, ...] = (
     "theta_e",
     "theta_L",
 )
-
-
-def frozen_array(a: npt.ArrayLike, dtype: type = np.float64) -> npt.NDArray[np.generic]:
-    """A read-only copy of ``a`` with the given dtype (for frozen result objects)."""
-    arr: npt.NDArray[np.generic] = np.array(a, dtype=dtype, copy=True)
-    arr.flags.writeable = False
-    return arr
 
 
 @dataclass(frozen=True, eq=False)

@@ -40,6 +40,7 @@ from solver.durability.sn import MaterialData, SNCurve
 from solver.durability.spectra import DutyCycle, ToothSpectra
 from solver.durability.stress import MODES, Flank, Member, Mode, StressFactors, stress_spectrum
 from solver.errors import SolverInputError
+from solver.readonly import freeze_fields
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -244,7 +245,7 @@ class ToothDamage:
     factors: StressFactors
 
     def __post_init__(self) -> None:
-        for name in (
+        freeze_fields(self, (
             "damage",
             "life_blocks",
             "life",
@@ -253,10 +254,7 @@ class ToothDamage:
             "max_force",
             "passes",
             "cycles",
-        ):
-            arr = np.array(getattr(self, name), dtype=np.float64, copy=True)
-            arr.flags.writeable = False
-            object.__setattr__(self, name, arr)
+        ))
 
     @property
     def worst_tooth(self) -> int:

@@ -48,14 +48,9 @@ from solver.durability.cycles import (
 )
 from solver.durability.stress import FLANKS, MEMBERS, Flank, Member
 from solver.errors import SolverInputError
+from solver.readonly import readonly
 
 FloatArray = npt.NDArray[np.float64]
-
-
-def _frozen(values: npt.ArrayLike) -> FloatArray:
-    out = np.array(values, dtype=np.float64, copy=True)
-    out.flags.writeable = False
-    return out
 
 
 def _finite(value: float, name: str, *, minimum: float | None = None, strict: bool = False) -> None:
@@ -113,7 +108,7 @@ class DutyPoint:
         raw = as_histories(self.pass_forces)
         if not raw:
             raise SolverInputError("pass_forces: need at least one pass history")
-        arrays = tuple(_frozen(check_history(f, f"pass_forces[{k}]")) for k, f in enumerate(raw))
+        arrays = tuple(readonly(check_history(f, f"pass_forces[{k}]")) for k, f in enumerate(raw))
         object.__setattr__(self, "pass_forces", arrays)
 
     @property
@@ -267,8 +262,8 @@ class ToothSpectra:
     residue: ResidueMode
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "passes", _frozen(self.passes))
-        object.__setattr__(self, "peak_force", _frozen(self.peak_force))
+        object.__setattr__(self, "passes", readonly(self.passes))
+        object.__setattr__(self, "peak_force", readonly(self.peak_force))
 
     @property
     def n_teeth(self) -> int:
@@ -375,7 +370,7 @@ class LoadDistribution:
 
     def __post_init__(self) -> None:
         for name in ("edges", "duration", "pinion_revolutions", "gear_revolutions"):
-            object.__setattr__(self, name, _frozen(getattr(self, name)))
+            object.__setattr__(self, name, readonly(getattr(self, name)))
 
 
 def load_distribution(

@@ -48,6 +48,7 @@ from solver.durability.spectra import DutyCycle, classes_seen, flank_force, pass
 from solver.durability.stress import FLANKS, MEMBERS, Flank, Member, contact_geometry
 from solver.errors import SolverInputError
 from solver.ltca.builtin import ltca_geometry
+from solver.readonly import freeze_fields
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -129,17 +130,14 @@ class MeshKinematics:
     rolling_speed_gear: float
 
     def __post_init__(self) -> None:
-        for name in (
+        freeze_fields(self, (
             "point",
             "normal",
             "pinion_velocity",
             "gear_velocity",
             "sliding_velocity",
             "across_line",
-        ):
-            arr = np.array(getattr(self, name), dtype=np.float64, copy=True)
-            arr.flags.writeable = False
-            object.__setattr__(self, name, arr)
+        ))
 
     @property
     def sliding_speed(self) -> float:
