@@ -11,7 +11,6 @@ Shapes: ``n_roll`` roll angles over one mesh cycle, ``n_if`` interfaces.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -19,11 +18,11 @@ import numpy.typing as npt
 from solver.design import Design
 from solver.geometry import directional_vector
 from solver.readonly import readonly
+from solver.vocabulary import MeshModel
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
 IntArray = npt.NDArray[np.int64]
-MeshKind = Literal["single", "multi"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,7 +54,7 @@ class MeanMesh:
         Empty for a constant mesh.
     """
 
-    kind: MeshKind
+    kind: MeshModel
     pairs: IntArray
     h_pinion: FloatArray
     h_gear: FloatArray
@@ -224,7 +223,7 @@ class MeshTable:
         The modelling choices that produced the table (recorded for provenance).
     """
 
-    kind: MeshKind
+    kind: MeshModel
     teeth_pinion: int
     teeth_gear: int
     pinion_torque: float

@@ -19,7 +19,6 @@ Hypoid Geared System", SAE Int. J. Passeng. Cars – Mech. Syst. 6(2), 2013, SAE
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -28,15 +27,22 @@ from solver.design import Design
 from solver.errors import SolverInputError
 from solver.geometry import directional_vector
 from solver.ltca.data import COAST, DRIVE, LtcaData, LtcaLoadCase
-from solver.mesh_params import MeshKind, MeshTable
+from solver.mesh_params import MeshTable
+from solver.vocabulary import (
+    CLOSURES,
+    FLANKS,
+    MESH_MODELS,
+    STIFFNESS_CHOICES,
+    UNLOADED_TE_CHOICES,
+    Closure,
+    Flank,
+    MeshModel,
+    StiffnessDefinition,
+    UnloadedTe,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
-MESH_KINDS: tuple[str, ...] = ("single", "multi")
-UNLOADED_TE_CHOICES: tuple[str, ...] = ("per_pair", "common")
-STIFFNESS_CHOICES: tuple[str, ...] = ("secant", "incremental")
-CLOSURES: tuple[str, ...] = ("torque", "centroid", "origin")
-FLANK_CHOICES: tuple[str, ...] = ("drive", "coast")
 
 
 @dataclass(frozen=True)
@@ -70,18 +76,18 @@ class SynthesisOptions:
         Which flank's cells to synthesize.
     """
 
-    unloaded_te: Literal["per_pair", "common"] = "per_pair"
-    stiffness: Literal["secant", "incremental"] = "secant"
-    closure: Literal["torque", "centroid", "origin"] = "torque"
+    unloaded_te: UnloadedTe = "per_pair"
+    stiffness: StiffnessDefinition = "secant"
+    closure: Closure = "torque"
     grazing: float = 1e-3
-    flank: Literal["drive", "coast"] = "drive"
+    flank: Flank = "drive"
 
     def __post_init__(self) -> None:
         for name, legal in (
             ("unloaded_te", UNLOADED_TE_CHOICES),
             ("stiffness", STIFFNESS_CHOICES),
             ("closure", CLOSURES),
-            ("flank", FLANK_CHOICES),
+            ("flank", FLANKS),
         ):
             value = getattr(self, name)
             if value not in legal:
@@ -355,7 +361,7 @@ def synthesize(
     ltca: LtcaData,
     design: Design,
     *,
-    model: MeshKind = "multi",
+    model: MeshModel = "multi",
     pinion_torque: float | None = None,
     options: SynthesisOptions | None = None,
 ) -> MeshTable:
@@ -384,8 +390,8 @@ def synthesize(
         or TE data that contradict the forces.
     """
     opts = options or SynthesisOptions()
-    if model not in MESH_KINDS:
-        raise SolverInputError(f"model must be one of {list(MESH_KINDS)}, not {model!r}")
+    if model not in MESH_MODELS:
+        raise SolverInputError(f"model must be one of {list(MESH_MODELS)}, not {model!r}")
     if (ltca.teeth_pinion, ltca.teeth_gear) != (design.teeth.pinion, design.teeth.gear):
         raise SolverInputError(
             f"LTCA tooth counts {ltca.teeth_pinion}/{ltca.teeth_gear} disagree with the design's "

@@ -18,14 +18,7 @@ so), no I/O. The pipeline (docs/durability.md):
    cycle (:func:`default_duty`, :func:`duty_from_mapping`), for the CLI and the workers.
 """
 
-from solver.durability.cycles import (
-    RESIDUE_MODES,
-    CycleSpectrum,
-    ResidueMode,
-    concatenate,
-    count_cycles,
-    count_pass_train,
-)
+from solver.durability.cycles import CycleSpectrum, concatenate, count_cycles, count_pass_train
 from solver.durability.damage import (
     ToothDamage,
     equivalent_load,
@@ -44,14 +37,7 @@ from solver.durability.kv import (
     mesh_contact_loss,
     tooth_contact_loss,
 )
-from solver.durability.sn import (
-    MINER_VARIANTS,
-    MaterialData,
-    MinerVariant,
-    SNCurve,
-    iso_case_carburized,
-    material_from_mapping,
-)
+from solver.durability.sn import MaterialData, SNCurve, iso_case_carburized, material_from_mapping
 from solver.durability.spectra import (
     DutyCycle,
     DutyPoint,
@@ -66,13 +52,9 @@ from solver.durability.spectra import (
 )
 from solver.durability.stress import (
     DEFAULT_FORM_FACTOR,
-    FLANKS,
-    MEMBERS,
     MODES,
     ContactGeometry,
-    Flank,
     HertzContact,
-    Member,
     Mode,
     StressFactors,
     contact_geometry,
@@ -98,6 +80,16 @@ from solver.durability.wear import (
     archard_wear_per_pass,
     mesh_kinematics,
     tooth_wear,
+)
+from solver.vocabulary import (
+    FLANKS,
+    MEMBERS,
+    MINER_VARIANTS,
+    RESIDUE_MODES,
+    Flank,
+    Member,
+    MinerVariant,
+    ResidueMode,
 )
 
 __all__ = [

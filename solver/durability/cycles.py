@@ -43,19 +43,16 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Literal, get_args
 
 import numpy as np
 import numpy.typing as npt
 import rainflow  # type: ignore[import-untyped]
 
 from solver.errors import SolverInputError
+from solver.vocabulary import RESIDUE_MODES, ResidueMode
 
 FloatArray = npt.NDArray[np.float64]
 
-ResidueMode = Literal["half", "periodic"]
-#: The residue conventions of :func:`count_cycles`.
-RESIDUE_MODES: tuple[ResidueMode, ...] = get_args(ResidueMode)
 
 
 def _frozen(values: npt.ArrayLike) -> FloatArray:

@@ -38,9 +38,10 @@ from scipy.optimize import brentq
 from solver.durability.cycles import CycleSpectrum
 from solver.durability.sn import MaterialData, SNCurve
 from solver.durability.spectra import DutyCycle, ToothSpectra
-from solver.durability.stress import MODES, Flank, Member, Mode, StressFactors, stress_spectrum
+from solver.durability.stress import MODES, Mode, StressFactors, stress_spectrum
 from solver.errors import SolverInputError
 from solver.readonly import freeze_fields
+from solver.vocabulary import Flank, Member
 
 FloatArray = npt.NDArray[np.float64]
 

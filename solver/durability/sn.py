@@ -51,18 +51,16 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
-from typing import Any, Literal, get_args
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from solver.errors import SolverInputError
+from solver.vocabulary import MINER_VARIANTS, FailureMode, MinerVariant
 
 FloatArray = npt.NDArray[np.float64]
 
-MinerVariant = Literal["original", "elementary", "haibach"]
-#: Miner variants for the part of the curve below the knee.
-MINER_VARIANTS: tuple[MinerVariant, ...] = get_args(MinerVariant)
 
 #: ISO 6336-2 pitting life factor of case-carburized steel at the static limit (N ≤ 1e5) and
 #: the knee (5e7): Z_NT = 1.6 and 1.0 (gfsReboucas/Drivetrain ISO_6336.m ``life_factor``).
@@ -211,7 +209,7 @@ class MaterialData:
         if not (isinstance(d, int | float) and math.isfinite(d) and d > 0.0):
             raise SolverInputError(f"critical_damage: must be a finite number > 0, got {d!r}")
 
-    def curve(self, mode: Literal["bending", "contact"]) -> SNCurve:
+    def curve(self, mode: FailureMode) -> SNCurve:
         """The curve of ``mode``."""
         return self.bending if mode == "bending" else self.contact
 

@@ -40,15 +40,14 @@ import numpy.typing as npt
 
 from solver.durability.cycles import (
     CycleSpectrum,
-    ResidueMode,
     check_edges,
     check_history,
     concatenate,
     count_cycles,
 )
-from solver.durability.stress import FLANKS, MEMBERS, Flank, Member
 from solver.errors import SolverInputError
 from solver.readonly import readonly
+from solver.vocabulary import FLANKS, MEMBERS, Flank, Member, ResidueMode
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -46,15 +45,13 @@ from solver.design import Design
 from solver.durability.cycles import CycleSpectrum
 from solver.errors import SolverInputError
 from solver.ltca.builtin import BuiltinGeometry, ltca_geometry
+from solver.vocabulary import FAILURE_MODES, FLANKS, MEMBERS, FailureMode, Flank, Member
 
 FloatArray = npt.NDArray[np.float64]
 
-Member = Literal["pinion", "gear"]
-Flank = Literal["drive", "coast"]
-Mode = Literal["bending", "contact"]
-MEMBERS: tuple[Member, ...] = ("pinion", "gear")
-FLANKS: tuple[Flank, ...] = ("drive", "coast")
-MODES: tuple[Mode, ...] = ("bending", "contact")
+#: Failure modes (the durability package's short names for the vocabulary's).
+Mode = FailureMode
+MODES: tuple[Mode, ...] = FAILURE_MODES
 
 #: Combined form and stress-correction factor Y_F·Y_S of the simplified bending formula.
 #: Engineering estimate (typical ISO 6336-3 values for 20–60 virtual teeth, x = 0), unverified.

@@ -24,7 +24,6 @@ import numpy as np
 import numpy.typing as npt
 
 from solver.design import Design
-from solver.durability.cycles import ResidueMode
 from solver.durability.damage import ToothDamage, equivalent_torque, tooth_damage, torque_exponent
 from solver.durability.kv import (
     DynamicFactorMap,
@@ -36,18 +35,10 @@ from solver.durability.kv import (
 )
 from solver.durability.sn import MaterialData, iso_case_carburized
 from solver.durability.spectra import DutyCycle, DutyPoint, duty_from_time_shares, tooth_spectra
-from solver.durability.stress import (
-    FLANKS,
-    MEMBERS,
-    MODES,
-    Flank,
-    Member,
-    Mode,
-    StressFactors,
-    reference_stress_factors,
-)
+from solver.durability.stress import MODES, Mode, StressFactors, reference_stress_factors
 from solver.durability.wear import ToothWear, tooth_wear
 from solver.errors import SolverInputError
+from solver.vocabulary import FLANKS, MEMBERS, Flank, Member, ResidueMode
 
 FloatArray = npt.NDArray[np.float64]
 FactorTable = Mapping[tuple[Member, Flank], StressFactors]

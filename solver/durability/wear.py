@@ -45,10 +45,11 @@ import numpy.typing as npt
 
 from solver.design import Design
 from solver.durability.spectra import DutyCycle, classes_seen, flank_force, passes_per_block
-from solver.durability.stress import FLANKS, MEMBERS, Flank, Member, contact_geometry
+from solver.durability.stress import contact_geometry
 from solver.errors import SolverInputError
 from solver.ltca.builtin import ltca_geometry
 from solver.readonly import freeze_fields
+from solver.vocabulary import FLANKS, MEMBERS, Flank, Member
 
 FloatArray = npt.NDArray[np.float64]
 
