@@ -9,8 +9,9 @@ fixed-step RK4 + shooting solver of :mod:`solver.nltv`. It integrates the same e
     ẋ_j = h̃_jᵀq̇ − Ω_p e_j'(φ),   φ = φ_0 + Ω_p t,
 
 with the shifted backlash f(x) = x (x > 0), 0 (−B ≤ x ≤ 0), x + B (x < −B) and the contact
-force clipped at zero (drive F ≥ 0, back F ≤ 0: a flank pushes, never pulls), from the same
-matrices, loads and static state of the :class:`~solver.nltv.system.NltvSystem`, with an
+force clipped at zero (drive F ≥ 0, back F ≤ 0: a flank pushes, never pulls) — the kernel's
+contact law, through its numpy twin :func:`solver.nltv.contact.contact_force_array` — from the
+same matrices, loads and static state of the :class:`~solver.nltv.system.NltvSystem`, with an
 adaptive Runge–Kutta method at ``rtol = 1e-8``: RK45 by default. DOP853's dense output (the
 ``t_eval`` samples) was off by up to 34 µm at some cycle boundaries at 100 Hz, although its
 integrated solution was right; RK45 had no such error and needed fewer RHS calls.
@@ -41,6 +42,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.integrate import solve_ivp
 
+from solver.nltv.contact import contact_force_array
 from solver.nltv.system import NltvSystem
 
 FloatArray = npt.NDArray[np.float64]
@@ -151,12 +153,8 @@ def make_rhs(
         q, v = y[:14], y[14:]
         x = h @ q - e
         xd = h @ v - omega * de
-        drive, back = x > 0.0, x < -backlash
-        # in contact a flank pushes, never pulls: the force is clipped at zero as in the kernel
-        push = np.maximum(k * x + c * xd, 0.0)
-        pull = np.minimum(k * (x + backlash) + c * xd, 0.0)
-        gap = np.zeros_like(x) if gate_damping else c * xd
-        force = np.where(drive, push, np.where(back, pull, gap))
+        # the kernel's contact law: in contact a flank pushes, never pulls
+        force = contact_force_array(x, xd, k, c, backlash, gate_damping)
         acc = minv * (q_ext - k_mat @ q - d_mat @ v - h.T @ force)
         return np.concatenate([v, acc])
 

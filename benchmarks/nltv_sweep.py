@@ -180,13 +180,13 @@ def run_sweep(
 
 
 # --------------------------------------------------------------------------------------------
-# flop count (from solver/nltv/kernel.py as written)
+# flop count (from solver/nltv/kernel.py and solver/nltv/contact.py as written)
 
 
 @dataclass(frozen=True)
 class FlopModel:
-    """Floating-point operations of one RK4 step, counted from ``kernel._rhs`` and
-    ``kernel.integrate_cycles``.
+    """Floating-point operations of one RK4 step, counted from ``kernel._rhs``, the contact law
+    it inlines (``contact.contact_force``) and ``kernel.integrate_cycles``.
 
     Per RHS: the dense structural term ``acc -= K[i,j] y[j] + D[i,j] ẏ[j]`` is 4 flops per
     (i, j), 4·196 = 784; M⁻¹ 14; per interface in contact: x and ẋ (two 14-dot products, 56),

@@ -18,7 +18,9 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from solver.ltca.builtin import generate_ltca
+from solver.nltv.contact import contact_force_array
 from solver.nltv.kernel import integrate_cycles
+from solver.nltv.steady import kernel_inputs
 from solver.nltv.system import NltvOptions, NltvSystem, build_nltv_system
 from solver.reference import reference_design
 from solver.synthesis import synthesize
@@ -40,8 +42,7 @@ def numpy_batched(system: NltvSystem, freqs: np.ndarray, n_steps: int, cycles: i
         x = q @ h.T - tb.te[row]                                  # (P, n_if)
         xd = v @ h.T - omega[:, None] * tb.te_slope[row]
         k, c = tb.stiffness[row], tb.damping[row]
-        f = np.where(x > 0, np.maximum(k * x + c * xd, 0.0),
-                     np.where(x < -b, np.minimum(k * (x + b) + c * xd, 0.0), 0.0))
+        f = contact_force_array(x, xd, k, c, b, True)            # the kernel's contact law
         acc -= f @ h
         return np.concatenate([v, acc * minv], axis=1)
 
@@ -59,16 +60,12 @@ def numpy_batched(system: NltvSystem, freqs: np.ndarray, n_steps: int, cycles: i
 
 def numba_points(system: NltvSystem, freqs: np.ndarray, n_steps: int, cycles: int,
                  workers: int) -> np.ndarray:
-    tb = system.tables(n_steps)
+    n_if = system.tables(n_steps).n_interfaces
 
     def one(f: float) -> np.ndarray:
-        omega = 2 * np.pi * f / system.teeth_pinion
-        d = system.damping + omega * system.gyroscopic_unit
-        p = integrate_cycles(system.static_state.copy(), cycles, n_steps, 1.0 / (f * n_steps),
-                             omega, system.minv, system.stiffness, d, system.load, tb.stiffness,
-                             tb.damping, tb.te, tb.te_slope, tb.h, *tb.step_ends().kernel_args(),
-                             system.backlash, True,
-                             cycles, np.empty((0, 28)), np.empty((0, tb.n_interfaces)))
+        inputs = kernel_inputs(system, f, n_steps, gate_damping=True)
+        p = integrate_cycles(system.static_state.copy(), cycles, inputs,
+                             cycles, np.empty((0, 28)), np.empty((0, n_if)))
         return np.asarray(p[-1])
 
     with ThreadPoolExecutor(max_workers=workers) as pool:

@@ -21,6 +21,7 @@ from solver.design import Design
 from solver.geometry import directional_vector
 from solver.mesh_params import MeanMesh, constant_mesh
 from solver.model import TH_E, TH_GZ, TH_L, TH_PZ, build_model, static_equilibrium
+from solver.nltv.contact import contact_force_array
 from solver.nltv.steady import SteadyState, solve_point
 from solver.nltv.system import NltvOptions, NltvSystem, build_nltv_system
 
@@ -230,10 +231,9 @@ def continuation(system: NltvSystem, frequencies: Iterable[float], options: Nltv
 
 
 def backlash_force(x: npt.ArrayLike, backlash: float) -> FloatArray:
-    """Shifted backlash function f(x): x (drive contact), 0 (gap), x + B (back contact)."""
-    x = np.asarray(x, dtype=np.float64)
-    return np.asarray(np.where(x > 0.0, x, np.where(x < -backlash, x + backlash, 0.0)),
-                      dtype=np.float64)
+    """Shifted backlash function f(x): x (drive contact), 0 (gap), x + B (back contact); the
+    solver's contact law with k = 1 and c = 0 (:mod:`solver.nltv.contact`)."""
+    return contact_force_array(x, 0.0, 1.0, 0.0, backlash, True)
 
 
 def backlash_energy(x: npt.ArrayLike, backlash: float) -> FloatArray:

@@ -16,7 +16,8 @@ Definitions (t_i the samples, φ_i their roll angles, j the interfaces, B the ba
   same L̄ as :attr:`solver.linear.FrequencyResponse.net_force_loa`);
 * the dynamic mesh force F(t) − F̄ (physics.md §5), F̄ the record mean;
 * contact state of an interface inside its contact window (k_j(φ) > 0): drive (x_j > 0), gap
-  (−B ≤ x_j ≤ 0), back (x_j < −B), as in the compiled kernel.
+  (−B ≤ x_j ≤ 0), back (x_j < −B), the thresholds of the contact law
+  (:mod:`solver.nltv.contact`) that the compiled kernel integrates.
 
 Complex amplitudes X̂_k mean x(t) ≈ x̄ + Re Σ_k X̂_k exp(i k ω_m t), t from the recording start, so
 with a harmonic TE they compare one to one with :func:`solver.linear.frequency_response`.
@@ -32,6 +33,10 @@ import numpy.typing as npt
 
 from solver.errors import SolverInputError
 from solver.model import TH_E, TH_GZ, TH_PZ
+from solver.nltv.contact import BACK_CONTACT as BACK_CONTACT  # contact-state codes
+from solver.nltv.contact import DRIVE_CONTACT as DRIVE_CONTACT
+from solver.nltv.contact import NO_CONTACT as NO_CONTACT
+from solver.nltv.contact import contact_force_array, contact_state_array
 from solver.nltv.steady import SteadyState
 from solver.nltv.system import NltvSystem, StatusName
 from solver.nltv.tables import MeshTimeTables
@@ -44,11 +49,6 @@ BoolArray = npt.NDArray[np.bool_]
 Regime = Literal["no_impact", "single_sided", "double_sided"]
 #: The contact regimes of physics.md §3.3, from the mildest.
 REGIMES: tuple[Regime, ...] = ("no_impact", "single_sided", "double_sided")
-
-#: Contact-state codes of :attr:`TimeHistories.contact_state`.
-DRIVE_CONTACT = 1
-NO_CONTACT = 0
-BACK_CONTACT = -1
 
 
 def _freeze(obj: object) -> None:
@@ -401,10 +401,8 @@ def time_histories(system: NltvSystem, steady: SteadyState) -> TimeHistories:
     interface_dte = np.einsum("nsd,nd->ns", tables.h[rows], q)
     deflection = interface_dte - tables.te[rows]
     engaged = tables.stiffness[rows] > 0.0
-    b = system.backlash
-    state = np.zeros(deflection.shape, dtype=np.int8)
-    state[engaged & (deflection > 0.0)] = DRIVE_CONTACT
-    state[engaged & (deflection < -b)] = BACK_CONTACT
+    state = contact_state_array(deflection, system.backlash)
+    state[~engaged] = NO_CONTACT
     ratio = system.teeth_pinion / system.teeth_gear
     force_left, loa_left = _left_limit_forces(system, steady, tables)
     net_vec_left = np.einsum("ns,nsk->nk", force_left, loa_left)
@@ -432,17 +430,16 @@ def time_histories(system: NltvSystem, steady: SteadyState) -> TimeHistories:
 def _left_limit_forces(system: NltvSystem, steady: SteadyState, tables: MeshTimeTables
                        ) -> tuple[FloatArray, FloatArray]:
     """Interface forces (n, n_if) and unit lines of action (n, n_if, 3) at each sample's left
-    limit: the recorded state with the previous step's end parameters (kernel force law)."""
+    limit: the recorded state with the previous step's end parameters, through the kernel's
+    contact law (:func:`solver.nltv.contact.contact_force_array`)."""
     ends = tables.step_ends()
     prev = (steady.roll_rows // 2 - 1) % steady.steps_per_cycle
     q, v = steady.state[:, :14], steady.state[:, 14:]
     h = ends.h[prev]
     x = np.einsum("nsd,nd->ns", h, q) - ends.te[prev]
     xd = np.einsum("nsd,nd->ns", h, v) - steady.pinion_speed * ends.te_slope[prev]
-    k, c, b = ends.stiffness[prev], ends.damping[prev], system.backlash
-    gap = 0.0 if steady.gate_damping else 1.0
-    f = np.where(x > 0.0, np.maximum(k * x + c * xd, 0.0),
-                 np.where(x < -b, np.minimum(k * (x + b) + c * xd, 0.0), gap * c * xd))
+    k, c = ends.stiffness[prev], ends.damping[prev]
+    f = contact_force_array(x, xd, k, c, system.backlash, steady.gate_damping)
     f = np.where(k > 0.0, f, 0.0)
     return np.asarray(f, dtype=np.float64), _unit_rows(ends.line_of_action[prev])
 
@@ -526,10 +523,12 @@ def _rms(x: FloatArray, axis: int = 0) -> FloatArray:
 
 
 def _interface_regimes(
-    deflection: FloatArray, engaged: BoolArray, backlash: float
+    contact_state: npt.NDArray[np.int8], engaged: BoolArray
 ) -> tuple[Regime, ...]:
-    back = np.any(engaged & (deflection < -backlash), axis=0)
-    gap = np.any(engaged & (deflection <= 0.0), axis=0)
+    """Regime of each interface: back contact at some sample, else out of drive contact
+    (gap) at some engaged sample, else none (the contact states of :class:`TimeHistories`)."""
+    back = np.any(contact_state == BACK_CONTACT, axis=0)
+    gap = np.any(engaged & (contact_state != DRIVE_CONTACT), axis=0)
     return tuple(
         "double_sided" if b else ("single_sided" if g else "no_impact")
         for b, g in zip(back.tolist(), gap.tolist(), strict=True)
@@ -649,7 +648,7 @@ def summarize(system: NltvSystem, steady: SteadyState, *, n_harmonics: int = 5) 
         interface_dynamic_factor=dyn_factor,
         interface_force_projection=np.ascontiguousarray(projection.T),
         regime=regime,
-        interface_regime=_interface_regimes(h.deflection, engaged, b),
+        interface_regime=_interface_regimes(h.contact_state, engaged),
         separation_fraction=float(np.mean(separated)),
         back_contact=bool(back.any()),
         back_contact_fraction=float(np.mean(back.any(axis=1))),

@@ -19,12 +19,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from solver.nltv.kernel import N_STATE, integrate_cycles, poincare_map_batch
+from solver.nltv.kernel import N_STATE, KernelInputs, integrate_cycles, poincare_map_batch
 from solver.nltv.system import NltvOptions, NltvSystem, StatusName
 
 FloatArray = npt.NDArray[np.float64]
@@ -90,47 +89,69 @@ class SteadyState:
         return int(self.state.shape[0] // self.steps_per_cycle)
 
 
+def kernel_inputs(
+    system: NltvSystem, mesh_frequency_hz: float, n_steps: int, gate_damping: bool = True
+) -> KernelInputs:
+    """The kernels' per-frequency inputs (:class:`~solver.nltv.kernel.KernelInputs`).
+
+    Parameters
+    ----------
+    system : NltvSystem
+    mesh_frequency_hz : float, Hz
+    n_steps : int
+        RK4 steps per mesh cycle (``system.steps_per_cycle(f, options)``).
+    gate_damping : bool, default True
+        Mesh damping only in contact (``NltvOptions.gate_damping``).
+    """
+    omega = system.pinion_speed(mesh_frequency_hz)
+    tb = system.tables(n_steps)
+    ends = tb.step_ends()
+    return KernelInputs(
+        n_steps=n_steps,
+        dt=1.0 / (mesh_frequency_hz * n_steps),
+        omega=omega,
+        minv=system.minv,
+        k_mat=system.stiffness,
+        d_mat=system.damping + omega * system.gyroscopic_unit,
+        q_ext=system.load,
+        kt=tb.stiffness,
+        ct=tb.damping,
+        et=tb.te,
+        det=tb.te_slope,
+        ht=tb.h,
+        kt_end=ends.stiffness,
+        ct_end=ends.damping,
+        et_end=ends.te,
+        det_end=ends.te_slope,
+        ht_end=ends.h,
+        backlash=system.backlash,
+        gate=gate_damping,
+    )
+
+
 class _Integrator:
     """The compiled kernel bound to one system and one frequency."""
 
     def __init__(self, system: NltvSystem, f: float, options: NltvOptions) -> None:
         self.n_steps = system.steps_per_cycle(f, options)
-        self.omega = system.pinion_speed(f)
-        self.dt = 1.0 / (f * self.n_steps)
-        tb = system.tables(self.n_steps)
-        d = system.damping + self.omega * system.gyroscopic_unit
-        self.args: tuple[Any, ...] = (
-            self.n_steps,
-            self.dt,
-            self.omega,
-            system.minv,
-            system.stiffness,
-            d,
-            system.load,
-            tb.stiffness,
-            tb.damping,
-            tb.te,
-            tb.te_slope,
-            tb.h,
-            *tb.step_ends().kernel_args(),
-            system.backlash,
-            options.gate_damping,
-        )
-        self.n_if = tb.n_interfaces
+        self.inputs = kernel_inputs(system, f, self.n_steps, options.gate_damping)
+        self.omega = self.inputs.omega
+        self.dt = self.inputs.dt
+        self.n_if = system.tables(self.n_steps).n_interfaces
 
     def cycles(self, y: FloatArray, n: int) -> FloatArray:
         empty_s, empty_f = np.empty((0, N_STATE)), np.empty((0, self.n_if))
-        p: FloatArray = integrate_cycles(y, n, *self.args, n, empty_s, empty_f)  # type: ignore[call-arg]
+        p: FloatArray = integrate_cycles(y, n, self.inputs, n, empty_s, empty_f)
         return p
 
     def maps(self, ys: FloatArray) -> FloatArray:
-        out: FloatArray = poincare_map_batch(ys, 1, *self.args)
+        out: FloatArray = poincare_map_batch(ys, 1, self.inputs)
         return out
 
     def record(self, y: FloatArray, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
         n_rec = n * self.n_steps
         state, force = np.empty((n_rec, N_STATE)), np.empty((n_rec, self.n_if))
-        p = integrate_cycles(y, n, *self.args, 0, state, force)  # type: ignore[call-arg]
+        p = integrate_cycles(y, n, self.inputs, 0, state, force)
         return state, force, p[-1]
 
 

@@ -37,10 +37,6 @@ class StepEnds:
     h: FloatArray
     line_of_action: FloatArray
 
-    def kernel_args(self) -> tuple[FloatArray, ...]:
-        """The arrays the integration kernel reads (stiffness, damping, TE, TE slope, h̃)."""
-        return self.stiffness, self.damping, self.te, self.te_slope, self.h
-
 
 @dataclass(frozen=True, eq=False)
 class MeshTimeTables:
