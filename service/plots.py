@@ -228,7 +228,8 @@ def run_points_figure(
     """
 
     def column(rows: Sequence[Mapping[str, float | None]], name: str, scale: float) -> np.ndarray:
-        return np.array([np.nan if r[name] is None else r[name] * scale for r in rows], float)
+        values = [r[name] for r in rows]
+        return np.array([np.nan if v is None else v * scale for v in values], float)
 
     fig = Figure(figsize=(11, 7), layout="constrained")
     (ax_dte, ax_force), (ax_kv, ax_sep) = fig.subplots(2, 2, sharex=True)

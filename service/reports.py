@@ -1,15 +1,25 @@
-"""Plain-data views of solver results for tables, JSON and CSV output."""
+"""Plain-data views of solver results: rows and payloads for tables, JSON, CSV and the database.
+
+The command line prints them, the API returns them and the workers store them, so each view
+is written once: the interfaces of a mesh table (:func:`mesh_rows`), a modal result
+(:func:`modes_payload`), a frequency response as CSV (:func:`frequency_table_csv`), the
+scalars of an NLTV point summary (:func:`scalar_row`) and the load cases of LTCA data
+(:func:`ltca_load_cases`). SI units throughout.
+"""
 
 from __future__ import annotations
 
 import csv
 import io
+from dataclasses import fields
 from typing import Any
 
 import numpy as np
 
 from solver.linear import FrequencyResponse, ModalResult
+from solver.ltca.data import LtcaData
 from solver.mesh_params import MeanMesh, MeshTable
+from solver.nltv.outputs import PointSummary
 
 
 def mesh_rows(table: MeshTable) -> list[dict[str, Any]]:
@@ -64,3 +74,34 @@ def frequency_table_csv(fr: FrequencyResponse, mean: MeanMesh) -> str:
             ]
         )
     return buf.getvalue()
+
+
+def scalar_row(summary: PointSummary) -> dict[str, Any]:
+    """The scalar fields of a point summary, plus per-interface maxima as pair_{j}_* columns."""
+    row: dict[str, Any] = {}
+    for f in fields(summary):
+        value = getattr(summary, f.name)
+        if isinstance(value, (int, float, str, bool, np.floating, np.integer)):
+            row[f.name] = value.item() if isinstance(value, np.generic) else value
+    return row
+
+
+def ltca_load_cases(data: LtcaData) -> list[dict[str, float | int]]:
+    """Per load case: roll angles, cells, pairs, loaded TE range (gear-referred, rad)."""
+    rows = []
+    for lc in data.load_cases:
+        per_roll = [
+            np.unique(lc.cells.pair[lc.cells.roll_index == k]).size for k in range(lc.n_roll)
+        ]
+        rows.append(
+            {
+                "pinion_torque": lc.pinion_torque,
+                "roll_angles": lc.n_roll,
+                "cells": len(lc.cells),
+                "pairs": int(lc.pairs.size),
+                "mean_pairs_in_contact": float(np.mean(per_roll)),
+                "te_loaded_mean": float(np.mean(lc.te_loaded)),
+                "te_loaded_peak_to_peak": float(np.ptp(lc.te_loaded)),
+            }
+        )
+    return rows

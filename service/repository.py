@@ -22,8 +22,6 @@ from sqlalchemy import ColumnElement, Float, Select, and_, cast, exists, func, l
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from service.cli.ltca import summary as ltca_load_case_summary
-from service.cli.reports import mesh_rows
 from service.db.arrays import load_array, store_array
 from service.db.models import (
     ArrayBlob,
@@ -36,6 +34,7 @@ from service.db.models import (
     ToothHistory,
 )
 from service.jsonsafe import json_safe
+from service.reports import ltca_load_cases, mesh_rows
 from service.schemas.results import POINT_NUMERIC_COLUMNS, PointFilter
 from solver.design import Design as DesignModel
 from solver.ltca.data import LtcaData
@@ -131,7 +130,7 @@ def ltca_summary(data: LtcaData) -> dict[str, Any]:
         "n_roll": [lc.n_roll for lc in data.load_cases],
         "pairs": [int(p) for p in pairs],
         "cells": sum(len(lc.cells) for lc in data.load_cases),
-        "load_cases": ltca_load_case_summary(data),
+        "load_cases": ltca_load_cases(data),
     }
 
 
@@ -344,7 +343,7 @@ def list_study_points(*, session: Session, study: Study, filters: Sequence[Point
              .where(Run.study_id == study.id, *(point_condition(f, dialect) for f in filters)))
     page = (query.order_by(Run.index, RunPoint.direction, RunPoint.point_index)
             .limit(limit).offset(offset))
-    rows = [(p, r) for p, r in session.execute(page).tuples()]
+    rows = [(p, r) for p, r in session.execute(page)]
     return rows, _count(session, query)
 
 
@@ -354,7 +353,7 @@ def iter_study_points(*, session: Session, study: Study) -> Iterator[tuple[RunPo
              .where(Run.study_id == study.id)
              .order_by(Run.index, RunPoint.direction, RunPoint.point_index)
              .execution_options(yield_per=500))
-    yield from session.execute(query).tuples()
+    yield from session.execute(query)
 
 
 def list_tooth_histories(*, session: Session, run: Run) -> list[tuple[ToothHistory, int]]:
@@ -388,5 +387,5 @@ def iter_study_tooth_histories(*, session: Session, study: Study
              .where(Run.study_id == study.id)
              .order_by(Run.index, ToothHistory.direction, ToothHistory.point_index,
                        ToothHistory.pair))
-    for run, history in session.execute(query).tuples().all():
+    for run, history in session.execute(query).all():
         yield run, history, tooth_history_array(session=session, history=history)

@@ -26,7 +26,11 @@ Examples
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
 
 from solver.design import Design
 from solver.errors import SolverInputError
@@ -35,6 +39,9 @@ from solver.ltca.data import LtcaData
 from solver.mesh_params import MeanMesh, MeshTable, constant_mesh
 from solver.synthesis import SynthesisOptions, synthesize
 from solver.vocabulary import MeshModel, MeshSourceKind
+
+if TYPE_CHECKING:
+    from solver.nltv.system import NltvSystem
 
 #: Ratio of the second built-in load case to the first, for the incremental stiffness.
 INCREMENTAL_TORQUE_STEP = 1.1
@@ -75,10 +82,10 @@ def builtin_torques(torque: float, options: SynthesisOptions) -> list[float]:
     return [torque]
 
 
-def load_case_torque(data: LtcaData, torque: float) -> float | None:
-    """The load case to synthesize for a run at ``torque``: None (the only one) when the data
-    hold one load case, else ``torque``."""
-    return None if len(data.load_cases) == 1 else torque
+def load_case_torque(case_torques: Sequence[float], torque: float) -> float:
+    """The torque of the load case a run at ``torque`` (N·m) synthesizes, among LTCA data
+    holding load cases at ``case_torques``: the only one, else the one at ``torque``."""
+    return float(case_torques[0]) if len(case_torques) == 1 else torque
 
 
 def resolve_mesh(
@@ -128,7 +135,23 @@ def resolve_mesh(
     if kind == "ltca":
         if ltca is None:
             raise SolverInputError("ltca: mesh source 'ltca' needs LTCA data")
-        table = synthesize(ltca, design, model=model, pinion_torque=load_case_torque(ltca, t),
-                           options=opts)
+        case = load_case_torque([lc.pinion_torque for lc in ltca.load_cases], t)
+        table = synthesize(ltca, design, model=model, pinion_torque=case, options=opts)
         return ResolvedMesh(f"{model}-point from {ltca_name}", table.mean(), table, t)
     raise SolverInputError(f"mesh source must be 'constant', 'builtin' or 'ltca', not {kind!r}")
+
+
+def nltv_system(design: Design, mesh: ResolvedMesh) -> NltvSystem:
+    """The NLTV system of a resolved mesh at its run torque: the synthesized table (its
+    unloaded TE is the excitation), or the constant mesh excited by the design's
+    ``operating.transmission_error_amplitude``.
+
+    (The NLTV package is imported here, not at the top, so that the linear analyses that
+    resolve meshes do not load the compiled kernels.)
+    """
+    from solver.nltv.system import build_nltv_system
+
+    if mesh.table is not None:
+        return build_nltv_system(design, mesh.table, pinion_torque=mesh.torque)
+    amplitude = np.array([design.operating.transmission_error_amplitude + 0j])
+    return build_nltv_system(design, mesh.mean, te_amplitude=amplitude, pinion_torque=mesh.torque)

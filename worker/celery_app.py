@@ -2,22 +2,28 @@
 
 Start a worker with ``celery -A worker.celery_app worker -Q sweeps`` (or ``hypodyn worker``),
 one pool per queue in production: ``mesh`` for short work, ``sweeps`` for sweep chunks.
-Every setting below answers an item of service.md §4/§6; the reasons are next to them.
+Every setting below answers an item of docs/reliability.md; the reasons are next to them.
+
+This module also holds the Celery side of the outbox: :class:`CeleryTransport` sends outbox
+rows to the broker; a worker registers it when it starts, and ``hypodyn serve`` in distributed
+mode through :mod:`worker.runtime`.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import weakref
 from typing import Any, ClassVar
 
 from celery import Celery, bootsteps
-from celery.signals import worker_process_init
+from celery.signals import worker_init, worker_process_init
 from kombu.entity import Exchange, Queue
 
 from service.db.session import reset_engines
-from service.dispatch import TASK_QUEUES, reap_stale_runs
+from service.outbox import QUEUES, RUN_CHUNK_TASK, TASKS, set_transport
 from service.settings import Settings
+from worker.reaper import reap
 
 log = logging.getLogger(__name__)
 
@@ -67,9 +73,9 @@ def celery_config(settings: Settings) -> dict[str, Any]:
         "worker_prefetch_multiplier": 1,
         "worker_disable_prefetch": True,
         # Short mesh work and long sweep chunks on separate queues and worker pools (§4.2).
-        "task_queues": tuple(_queue(q) for q in sorted(set(TASK_QUEUES.values()))),
-        "task_default_queue": TASK_QUEUES["hypodyn.run_chunk"],
-        "task_routes": {name: {"queue": q} for name, q in TASK_QUEUES.items()},
+        "task_queues": tuple(_queue(q) for q in QUEUES),
+        "task_default_queue": TASKS[RUN_CHUNK_TASK].queue,
+        "task_routes": {name: {"queue": route.queue} for name, route in TASKS.items()},
         # Redis redelivers an unacked message after the visibility timeout; it must exceed
         # the longest task, in all three places (the shortest wins, §4.1). Abandoned messages
         # are looked for every tenth of it (kombu's default sweep is every 100 s).
@@ -114,7 +120,7 @@ class ReaperStep(bootsteps.StartStopStep):
     def start(self, parent: Any) -> None:
         settings = app_settings(parent.app)
         if settings.broker_url is not None:
-            self._entry = parent.timer.call_repeatedly(settings.reaper_interval_s, _reap,
+            self._entry = parent.timer.call_repeatedly(settings.reaper_interval_s, reap,
                                                        (settings,))
 
     def stop(self, parent: Any) -> None:
@@ -124,13 +130,6 @@ class ReaperStep(bootsteps.StartStopStep):
 
     def terminate(self, parent: Any) -> None:
         self.stop(parent)
-
-
-def _reap(settings: Settings) -> None:
-    try:
-        reap_stale_runs(settings)
-    except Exception:  # the next pass tries again
-        log.warning("reaper: pass failed", exc_info=True)
 
 
 def make_celery(settings: Settings, *, set_as_current: bool = True) -> Celery:
@@ -144,9 +143,33 @@ def make_celery(settings: Settings, *, set_as_current: bool = True) -> Celery:
     return app
 
 
+class CeleryTransport:
+    """The outbox transport of distributed mode: each row becomes a Celery message on its
+    queue, with its deterministic task id. Sending uses a Celery app of this process (one per
+    process id and broker: none crosses a fork)."""
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        self._apps: dict[int, Celery] = {}
+
+    def send(self, task: str, kwargs: dict[str, Any], *, task_id: str, queue: str,
+             attempt: int) -> None:
+        pid = os.getpid()
+        if pid not in self._apps:
+            self._apps[pid] = make_celery(self.settings, set_as_current=False)
+        self._apps[pid].send_task(task, kwargs=kwargs, task_id=task_id, queue=queue)
+
+
+@worker_init.connect
+def _send_through_the_broker(sender: Any, **_: Any) -> None:
+    """A Celery worker sends the messages its jobs write (the next chunk of a run) to its
+    broker; its pool children inherit the transport."""
+    set_transport(CeleryTransport(app_settings(sender.app)))
+
+
 @worker_process_init.connect
 def _fresh_engines(**_: Any) -> None:
-    """Engines must not cross fork(): a pool child forgets those of its parent (§4.6)."""
+    """Engines must not cross fork(): a pool child forgets those of its parent."""
     reset_engines()
 
 

@@ -7,10 +7,10 @@ database lock:
 1. **Claim** (the analysis row locked): skip an analysis that has ended, or a stale message
    (its attempt is below the analysis' generation). A message delivered again while the lease
    is still held (its worker was lost: late ack, rejected on worker loss) starts a new
-   attempt, or fails the analysis once ``max_attempts`` attempts have started. The claim
-   writes a fresh lease.
+   attempt, or ends the analysis ``failed_resource`` once ``max_attempts`` attempts have
+   started. The claim takes a fresh lease (:func:`service.lifecycle.take_lease`).
 2. **Read** the inputs in a read-only session (finished runs do not change) and **compute**
-   (:func:`service.durability.compute_durability`), a heartbeat thread keeping
+   (:func:`worker.durability_compute.compute_durability`), a heartbeat thread keeping
    ``heartbeat_at`` fresh for the reaper.
 3. **Commit** the damage rows, the K_v rows, the summary and the provenance and succeed the
    analysis in one transaction, only while the lease is still ours (rows an earlier attempt
@@ -30,21 +30,21 @@ from sqlalchemy.orm import Session
 from service.db import models
 from service.db.arrays import load_array
 from service.db.session import session_factory, write_session
-from service.durability import (
-    DurabilityInputs,
-    DurabilityOutcome,
-    DurabilityRequest,
-    analysis_target,
-    compute_durability,
-    end_analysis,
+from service.durability.request import DurabilityRequest
+from service.durability.targets import analysis_target, point_refs, target_provenance
+from service.lifecycle import (
+    TERMINAL_ANALYSIS_STATES,
+    AnalysisState,
+    end_job,
+    holds_lease,
     lock_analysis,
-    point_refs,
     requeue_analysis,
-    target_provenance,
+    take_lease,
+    utcnow,
 )
 from service.settings import Settings
-from service.studies import utcnow
-from worker.jobs import Heartbeat, worker_id
+from worker.durability_compute import DurabilityInputs, DurabilityOutcome, compute_durability
+from worker.heartbeat import Heartbeat, worker_id
 
 log = logging.getLogger(__name__)
 
@@ -69,22 +69,17 @@ def _claim(session: Session, settings: Settings, analysis_id: uuid.UUID, attempt
     analysis = lock_analysis(session, analysis_id)
     if analysis is None:
         return "skipped: no such analysis", None
-    if analysis.state in models.TERMINAL_DURABILITY_STATES:
+    if analysis.state in TERMINAL_ANALYSIS_STATES:
         return f"skipped: analysis is {analysis.state}", None
     if attempt is not None and attempt < analysis.generation:
         return f"skipped: stale message (attempt {attempt} < {analysis.generation})", None
     if analysis.lease is not None:
         reason = f"delivered again after its worker {analysis.worker} was lost"
         if not requeue_analysis(analysis, reason, settings.max_attempts):
-            log.warning("durability %s: %s; failed", analysis_id, reason)
-            return "failed", None
+            log.warning("durability %s: %s; failed_resource", analysis_id, reason)
+            return AnalysisState.failed_resource, None
         log.warning("durability %s: %s; attempt %d", analysis_id, reason, analysis.attempts)
-    elif analysis.attempts == 0:
-        analysis.attempts = 1
-    now = utcnow()
-    token = uuid.uuid4().hex
-    analysis.lease, analysis.state, analysis.worker = token, "running", worker_id()
-    analysis.heartbeat_at, analysis.started_at = now, analysis.started_at or now
+    token = take_lease(analysis, worker_id())
     return "claimed", AnalysisClaim(analysis.id, token, analysis.scope, analysis.study_id,
                                     analysis.run_id,
                                     DurabilityRequest.model_validate(analysis.spec))
@@ -112,7 +107,7 @@ def load_inputs(settings: Settings, claim: AnalysisClaim) -> DurabilityInputs:
 
 def _holding(session: Session, claim: AnalysisClaim) -> models.DurabilityAnalysis | None:
     analysis = lock_analysis(session, claim.analysis_id)
-    if analysis is None or analysis.state != "running" or analysis.lease != claim.token:
+    if analysis is None or not holds_lease(analysis, claim.token):
         log.warning("durability %s: lease lost, results discarded", claim.analysis_id)
         return None
     return analysis
@@ -131,14 +126,14 @@ def _commit(session: Session, claim: AnalysisClaim, outcome: DurabilityOutcome) 
             {**row, "id": uuid.uuid4(), "created": now, "analysis_id": analysis.id}
             for row in rows])
     analysis.summary, analysis.provenance = outcome.summary, outcome.provenance
-    end_analysis(analysis, "succeeded")
-    return "succeeded"
+    end_job(analysis, AnalysisState.succeeded)
+    return AnalysisState.succeeded
 
 
-def _fail(session: Session, claim: AnalysisClaim, error: str) -> None:
+def _fail(session: Session, claim: AnalysisClaim, state: AnalysisState, error: str) -> None:
     analysis = _holding(session, claim)
     if analysis is not None:
-        end_analysis(analysis, "failed", error)
+        end_job(analysis, state, error)
 
 
 def execute_durability(settings: Settings, analysis_id: str | uuid.UUID,
@@ -146,9 +141,10 @@ def execute_durability(settings: Settings, analysis_id: str | uuid.UUID,
     """Compute durability analysis ``analysis_id`` (idempotent; see the module docstring).
 
     ``attempt`` is the generation the message was sent for (the task id's last part); None
-    skips the staleness check. Returns ``"succeeded"``, ``"failed"`` or ``"skipped: …"``.
-    Input and solver errors end the analysis ``failed`` with the message; database errors
-    propagate (the Celery task retries them).
+    skips the staleness check. Returns ``"succeeded"``, ``"failed"``, ``"failed_resource"``
+    or ``"skipped: …"``. Input and solver errors end the analysis ``failed`` with the message,
+    a MemoryError ``failed_resource``; database errors propagate (the caller retries them,
+    :mod:`worker.jobs`).
     """
     aid = uuid.UUID(str(analysis_id))
     with write_session(settings) as session:
@@ -157,26 +153,24 @@ def execute_durability(settings: Settings, analysis_id: str | uuid.UUID,
         if claim is None:
             return outcome
         try:
-            with Heartbeat(settings, aid, model=models.DurabilityAnalysis):
+            with Heartbeat(settings, models.DurabilityAnalysis, aid, claim.token):
                 result = compute_durability(load_inputs(settings, claim))
         except MemoryError:
-            _fail(session, claim, "out of memory")
-            return "failed"
+            _fail(session, claim, AnalysisState.failed_resource, "out of memory")
+            return AnalysisState.failed_resource
         except Exception as exc:  # input and solver errors, the soft time limit
             log.info("durability %s failed: %s", aid, exc, exc_info=True)
-            _fail(session, claim, f"{type(exc).__name__}: {exc}")
-            return "failed"
+            _fail(session, claim, AnalysisState.failed, f"{type(exc).__name__}: {exc}")
+            return AnalysisState.failed
         return _commit(session, claim, result)
 
 
-def fail_unexpected_analysis(settings: Settings, analysis_id: str | uuid.UUID,
-                             exc: BaseException) -> None:
+def fail_analysis(settings: Settings, analysis_id: str | uuid.UUID, exc: BaseException) -> None:
     """Best effort: an unexpected error of the job ends a live analysis ``failed``."""
     try:
         with write_session(settings) as session:
             analysis = lock_analysis(session, uuid.UUID(str(analysis_id)))
-            if analysis is not None and analysis.state not in (
-                    models.TERMINAL_DURABILITY_STATES):
-                end_analysis(analysis, "failed", f"{type(exc).__name__}: {exc}")
+            if analysis is not None and analysis.state not in TERMINAL_ANALYSIS_STATES:
+                end_job(analysis, AnalysisState.failed, f"{type(exc).__name__}: {exc}")
     except Exception:
         log.warning("durability %s: could not record %r", analysis_id, exc, exc_info=True)

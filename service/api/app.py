@@ -16,7 +16,7 @@ from sqlalchemy import text
 from service.api.deps import SettingsDep
 from service.api.errors import register_error_handlers
 from service.api.middleware import BodyLimitMiddleware
-from service.api.routes import designs, durability, ltca, results
+from service.api.routes import designs, durability, ltca, results, studies
 from service.db.session import engine_for
 from service.export import hypodyn_version
 from service.schemas.common import Message, ValidationProblem
@@ -74,18 +74,6 @@ def _health_router() -> APIRouter:
     return router
 
 
-def _studies_router() -> APIRouter | None:
-    """The study routes, or None while service.studies / service.dispatch do not exist yet."""
-    try:
-        from service.api.routes import studies
-    except ModuleNotFoundError as exc:
-        if exc.name not in ("service.studies", "service.dispatch"):
-            raise
-        log.warning("study endpoints disabled: %s is not available", exc.name)
-        return None
-    return studies.router
-
-
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The hypodyn API for ``settings`` (default: from the environment, ``HYPODYN_*``)."""
     settings = settings if settings is not None else Settings()
@@ -97,9 +85,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     api = APIRouter(prefix=API_PREFIX, responses=ERRORS)
     api.include_router(designs.router)
     api.include_router(ltca.router)
-    studies = _studies_router()
-    if studies is not None:
-        api.include_router(studies)
+    api.include_router(studies.router)
     api.include_router(results.router)
     api.include_router(durability.router)
     app.include_router(api)

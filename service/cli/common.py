@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
-from enum import StrEnum
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -14,29 +12,14 @@ from rich.console import Console
 
 from solver.design import Design, parse_design
 from solver.errors import SolverInputError
-from solver.ltca.builtin import generate_ltca
 from solver.ltca.data import LtcaData
 from solver.ltca.format import loads
-from solver.mesh_params import MeanMesh, MeshTable, constant_mesh
-from solver.synthesis import SynthesisOptions, synthesize
+from solver.mesh_source import ResolvedMesh, resolve_mesh
+from solver.synthesis import SynthesisOptions
+from solver.vocabulary import MeshModel, StiffnessDefinition, UnloadedTe
 
 console = Console()
 err_console = Console(stderr=True, soft_wrap=True)  # errors and logs are never re-wrapped
-
-
-class MeshModel(StrEnum):
-    single = "single"
-    multi = "multi"
-
-
-class UnloadedTe(StrEnum):
-    per_pair = "per_pair"
-    common = "common"
-
-
-class StiffnessDefinition(StrEnum):
-    secant = "secant"
-    incremental = "incremental"
 
 
 def fail(message: str, code: int = 2) -> NoReturn:
@@ -75,59 +58,31 @@ def load_ltca(path: Path, design: Design | None) -> LtcaData:
         fail(f"{path}: {exc}")
 
 
-@dataclass(frozen=True)
-class MeshSource:
-    """Where the mesh parameters come from, and the synthesized table when there is one."""
-
-    label: str
-    mean: MeanMesh
-    table: MeshTable | None
-
-
-def torques_for(
-    design: Design, torque: float | None, stiffness: StiffnessDefinition
-) -> list[float]:
-    """Load cases the built-in LTCA must produce: the torque, and one 10 % above it for the
-    incremental stiffness."""
-    t = design.operating.pinion_torque if torque is None else torque
-    return [t, 1.1 * t] if stiffness is StiffnessDefinition.incremental else [t]
-
-
 def mesh_source(
     design: Design,
     ltca: Path | None,
     synthetic: bool,
     model: MeshModel,
     torque: float | None,
-    unloaded_te: UnloadedTe = UnloadedTe.per_pair,
-    stiffness: StiffnessDefinition = StiffnessDefinition.secant,
+    unloaded_te: UnloadedTe = "per_pair",
+    stiffness: StiffnessDefinition = "secant",
     allow_constant: bool = True,
-) -> MeshSource:
-    """Resolve the mesh: an LTCA file, the built-in LTCA, or the design's constant mesh."""
+) -> ResolvedMesh:
+    """The mesh of ``--ltca FILE``, ``--synthetic`` (the built-in LTCA) or, without either,
+    the design's constant mesh (:func:`solver.mesh_source.resolve_mesh`: the torque rule)."""
     if ltca is not None and synthetic:
         fail("give either --ltca FILE or --synthetic, not both")
-    options = SynthesisOptions(unloaded_te=unloaded_te.value, stiffness=stiffness.value)
+    options = SynthesisOptions(unloaded_te=unloaded_te, stiffness=stiffness)
     try:
         if ltca is not None:
-            data = load_ltca(ltca, design)
-            t = torque
-            if t is None and len(data.load_cases) > 1:
-                t = design.operating.pinion_torque
-            table = synthesize(data, design, model=model.value, pinion_torque=t, options=options)
-            return MeshSource(f"{model.value}-point from {ltca.name}", table.mean(), table)
+            return resolve_mesh(design, "ltca", ltca=load_ltca(ltca, design), model=model,
+                                torque=torque, options=options, ltca_name=ltca.name)
         if synthetic:
-            torques = torques_for(design, torque, stiffness)
-            data = generate_ltca(design, torques)
-            table = synthesize(
-                data, design, model=model.value, pinion_torque=torques[0], options=options
-            )
-            return MeshSource(f"{model.value}-point, built-in LTCA", table.mean(), table)
+            return resolve_mesh(design, "builtin", model=model, torque=torque, options=options)
+        if allow_constant and design.mesh_constant is not None:
+            return resolve_mesh(design, "constant", torque=torque)
     except SolverInputError as exc:
         fail(str(exc))
-    if allow_constant and design.mesh_constant is not None:
-        return MeshSource(
-            "constant single-point (design mesh_constant)", constant_mesh(design), None
-        )
     fail(
         "no mesh: give --ltca FILE or --synthetic"
         + ("" if not allow_constant else " (the design has no mesh_constant block)")

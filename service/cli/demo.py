@@ -12,7 +12,7 @@ import numpy as np
 from rich.table import Table
 
 from service.cli.common import console, err_console, save_figure
-from service.cli.reports import frequency_table_csv, mesh_rows, modes_payload
+from service.reports import frequency_table_csv, mesh_rows, modes_payload
 from solver.design import Design
 from solver.linear import campbell, compare_models, frequency_response, modes
 from solver.ltca.builtin import generate_ltca
@@ -123,7 +123,7 @@ DEMO_STUDY = {
 def _torque_study(design: Design, out: Path) -> tuple[list[dict[str, Any]], str]:
     """Run DEMO_STUDY through the embedded service path (database in out/study-db)."""
     from service.cli.worker import run_local_study
-    from service.studies import StudySpec
+    from service.study_spec import StudySpec
 
     spec = StudySpec.model_validate(DEMO_STUDY)
     db = out / "study-db"

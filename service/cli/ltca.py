@@ -5,11 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
 from rich.table import Table
 
 from service.cli.common import console, fail, load_design, print_json, read_text
+from service.reports import ltca_load_cases
 from solver.errors import LtcaFormatError, SolverInputError
 from solver.ltca.builtin import generate_ltca
 from solver.ltca.data import LtcaData
@@ -20,25 +20,6 @@ ltca_app = typer.Typer(
 )
 
 
-def summary(data: LtcaData) -> list[dict[str, float | int]]:
-    """Per load case: roll angles, cells, pairs, loaded TE range (gear-referred, rad)."""
-    rows = []
-    for lc in data.load_cases:
-        per_roll = [
-            np.unique(lc.cells.pair[lc.cells.roll_index == k]).size for k in range(lc.n_roll)
-        ]
-        rows.append(
-            {
-                "pinion_torque": lc.pinion_torque,
-                "roll_angles": lc.n_roll,
-                "cells": len(lc.cells),
-                "pairs": int(lc.pairs.size),
-                "mean_pairs_in_contact": float(np.mean(per_roll)),
-                "te_loaded_mean": float(np.mean(lc.te_loaded)),
-                "te_loaded_peak_to_peak": float(np.ptp(lc.te_loaded)),
-            }
-        )
-    return rows
 
 
 def _print_summary(data: LtcaData, title: str) -> None:
@@ -53,7 +34,7 @@ def _print_summary(data: LtcaData, title: str) -> None:
         "TE p-p (µrad)",
     ):
         table.add_column(col, justify="right")
-    for r in summary(data):
+    for r in ltca_load_cases(data):
         table.add_row(
             f"{r['pinion_torque']:g}",
             str(r["roll_angles"]),
@@ -93,7 +74,7 @@ def synth(
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(text, encoding="utf-8")
     if json:
-        print_json({"out": str(out) if out else None, "load_cases": summary(data)})
+        print_json({"out": str(out) if out else None, "load_cases": ltca_load_cases(data)})
     else:
         _print_summary(data, f"Built-in LTCA, {design.name}")
         if out is not None:
@@ -134,6 +115,6 @@ def check(
     except SolverInputError as exc:
         fail(f"{file}: {exc}", code=1)
     if json:
-        print_json({"valid": True, "load_cases": summary(data)})
+        print_json({"valid": True, "load_cases": ltca_load_cases(data)})
     else:
         _print_summary(data, f"{file}: valid")

@@ -16,9 +16,6 @@ from rich.table import Table
 from service.cli import server as server_cli
 from service.cli import worker as worker_cli
 from service.cli.common import (
-    MeshModel,
-    StiffnessDefinition,
-    UnloadedTe,
     console,
     fail,
     load_design,
@@ -30,9 +27,10 @@ from service.cli.demo import run_demo
 from service.cli.durability import durability
 from service.cli.ltca import ltca_app
 from service.cli.nltv import nltv
-from service.cli.reports import frequency_table_csv, mesh_rows, modes_payload
+from service.reports import frequency_table_csv, mesh_rows, modes_payload
 from solver.linear import campbell, frequency_response, modes
 from solver.model import build_model
+from solver.vocabulary import MeshModel, StiffnessDefinition, UnloadedTe
 
 app = typer.Typer(help=__doc__, no_args_is_help=True, add_completion=False)
 app.add_typer(ltca_app, name="ltca")
@@ -57,10 +55,10 @@ def mesh(
     design_file: DesignArg,
     ltca: LtcaOpt = None,
     synthetic: SyntheticOpt = False,
-    model: ModelOpt = MeshModel.multi,
+    model: ModelOpt = "multi",
     torque: TorqueOpt = None,
-    unloaded_te: UnloadedOpt = UnloadedTe.per_pair,
-    stiffness: StiffOpt = StiffnessDefinition.secant,
+    unloaded_te: UnloadedOpt = "per_pair",
+    stiffness: StiffOpt = "secant",
     json: JsonOpt = False,
     plot: PlotOpt = None,
 ) -> None:
@@ -114,13 +112,13 @@ def mesh(
     if plot is not None:
         from service.plots import mesh_parameters_figure
 
-        other = MeshModel.single if model is MeshModel.multi else MeshModel.multi
+        other: MeshModel = "single" if model == "multi" else "multi"
         src2 = mesh_source(
             design, ltca, synthetic, other, torque, unloaded_te, stiffness, allow_constant=False
         )
         assert src2.table is not None
         single, multi = (
-            (src.table, src2.table) if model is MeshModel.single else (src2.table, src.table)
+            (src.table, src2.table) if model == "single" else (src2.table, src.table)
         )
         save_figure(mesh_parameters_figure(single, multi), plot)
 
@@ -130,7 +128,7 @@ def modes_command(
     design_file: DesignArg,
     ltca: LtcaOpt = None,
     synthetic: SyntheticOpt = False,
-    model: ModelOpt = MeshModel.multi,
+    model: ModelOpt = "multi",
     torque: TorqueOpt = None,
     json: JsonOpt = False,
     plot: PlotOpt = None,
@@ -176,7 +174,7 @@ def lti(
     design_file: DesignArg,
     ltca: LtcaOpt = None,
     synthetic: SyntheticOpt = False,
-    model: ModelOpt = MeshModel.multi,
+    model: ModelOpt = "multi",
     torque: TorqueOpt = None,
     fmin: FminOpt = 100.0,
     fmax: FmaxOpt = 5000.0,
@@ -228,7 +226,7 @@ def campbell_command(
     design_file: DesignArg,
     ltca: LtcaOpt = None,
     synthetic: SyntheticOpt = False,
-    model: ModelOpt = MeshModel.multi,
+    model: ModelOpt = "multi",
     torque: TorqueOpt = None,
     speed_max: SpeedOpt = 6000.0,
     n: NOpt = 31,

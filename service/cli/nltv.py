@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json as jsonlib
-from dataclasses import fields
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -12,7 +11,6 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
 from service.cli.common import (
-    MeshModel,
     err_console,
     fail,
     load_design,
@@ -20,12 +18,15 @@ from service.cli.common import (
     print_json,
     save_figure,
 )
+from service.reports import scalar_row
 from solver.errors import SolverInputError
+from solver.mesh_source import nltv_system
 from solver.nltv.history import ToothForceHistory, tooth_force_history
 from solver.nltv.outputs import PointSummary, summarize, time_histories
 from solver.nltv.steady import SteadyState
-from solver.nltv.sweep import Direction, Mode, SweepResult, sweep
-from solver.nltv.system import NltvOptions, NltvSystem, build_nltv_system
+from solver.nltv.sweep import SweepResult, sweep
+from solver.nltv.system import NltvOptions, NltvSystem
+from solver.vocabulary import SWEEP_DIRECTIONS, SWEEP_MODES, MeshModel, SweepDirection, SweepMode
 
 
 def parse_sweep(text: str) -> np.ndarray:
@@ -40,14 +41,6 @@ def parse_sweep(text: str) -> np.ndarray:
     return np.linspace(start, stop, n) if n > 1 else np.array([start])
 
 
-def scalar_row(summary: PointSummary) -> dict[str, Any]:
-    """The scalar fields of a point summary, plus per-interface maxima as pair_{j}_* columns."""
-    row: dict[str, Any] = {}
-    for f in fields(summary):
-        value = getattr(summary, f.name)
-        if isinstance(value, (int, float, str, bool, np.floating, np.integer)):
-            row[f.name] = value.item() if isinstance(value, np.generic) else value
-    return row
 
 
 def _interface_columns(system: NltvSystem, summary: PointSummary) -> dict[str, float]:
@@ -163,8 +156,8 @@ def _tooth(system: NltvSystem, steady: SteadyState) -> ToothForceHistory | None:
 def _run_sweep(
     system: NltvSystem,
     freqs: np.ndarray,
-    mode: Mode,
-    direction: Direction,
+    mode: SweepMode,
+    direction: SweepDirection,
     options: NltvOptions,
     workers: int | None,
 ) -> SweepResult:
@@ -194,7 +187,7 @@ def nltv(
     ltca: Annotated[Path | None, typer.Option("--ltca", help="LTCA file, neutral format")] = None,
     synthetic: Annotated[bool, typer.Option("--synthetic", help="use the built-in LTCA")] = False,
     model: Annotated[MeshModel, typer.Option("--model", help="single- or multi-point")] = (
-        MeshModel.multi
+        "multi"
     ),
     sweep_spec: Annotated[str, typer.Option("--sweep", help="START:STOP:N mesh frequency, Hz")] = (
         "100:5000:200"
@@ -229,7 +222,7 @@ def nltv(
 
     Without --ltca or --synthetic, the design's constant mesh with its TE amplitude is used.
     """
-    if mode not in ("independent", "continuation") or direction not in ("up", "down", "both"):
+    if mode not in SWEEP_MODES or direction not in SWEEP_DIRECTIONS:
         fail("--mode must be independent|continuation and --direction up|down|both")
     if out is not None and out.suffix.lower() not in (".csv", ".parquet"):
         fail(f"--out must end in .csv or .parquet, not {out.suffix!r}")
@@ -238,16 +231,10 @@ def nltv(
     freqs = parse_sweep(sweep_spec)
     try:
         options = NltvOptions(record_cycles=record_cycles)
-        if src.table is not None:
-            system = build_nltv_system(design, src.table, pinion_torque=torque)
-        else:
-            a = design.operating.transmission_error_amplitude
-            system = build_nltv_system(
-                design, src.mean, te_amplitude=np.array([a + 0j]), pinion_torque=torque
-            )
+        system = nltv_system(design, src)
     except SolverInputError as exc:
         fail(str(exc))
-    result = _run_sweep(system, freqs, mode, direction, options, workers)  # type: ignore[arg-type]
+    result = _run_sweep(system, freqs, mode, direction, options, workers)
     rows, summaries = summary_rows(system, result)
     if out is not None:
         if out.suffix.lower() == ".parquet":

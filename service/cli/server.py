@@ -62,23 +62,23 @@ def serve(
 
     from service.api.app import create_app
     from service.db.migrations import upgrade_database
-    from service.dispatch import start_embedded_pool, stop_embedded_pool
+    from service.runtime import RuntimeUnavailable, load_runtime
 
     settings = Settings()
+    try:
+        runtime = load_runtime()
+    except RuntimeUnavailable as exc:
+        fail(str(exc))
     upgrade_database(settings)
-    embedded = settings.mode == "embedded"
-    if embedded:
-        start_embedded_pool(settings)
+    runtime.attach(settings)  # embedded: the pool and its reaper; distributed: the producer
     app = create_app(settings)
-    if embedded:
-        # uvicorn re-raises SIGTERM after its graceful shutdown, so a finally would never run:
-        # stop the pool (letting running chunks finish) in the app's own shutdown instead
-        app.router.add_event_handler("shutdown", stop_embedded_pool)
+    # uvicorn re-raises SIGTERM after its graceful shutdown, so a finally would never run:
+    # stop the pool (letting running chunks finish) in the app's own shutdown instead
+    app.router.add_event_handler("shutdown", runtime.detach)
     try:
         uvicorn.run(app, host=host, port=port, log_level=log_level)
     finally:
-        if embedded:
-            stop_embedded_pool()
+        runtime.detach()
 
 
 @admin_app.command("create-project")

@@ -16,8 +16,9 @@ from service.cli.common import console, err_console, fail, load_design, print_js
 
 if TYPE_CHECKING:
     from service.db.models import Run
+    from service.runtime import WorkerRuntime
     from service.settings import Settings
-    from service.studies import StudySpec
+    from service.study_spec import StudySpec
     from solver.design import Design
 
 study_app = typer.Typer(help="Parameter studies.", no_args_is_help=True)
@@ -43,25 +44,33 @@ def worker(
     Run one worker per queue in production: ``-Q mesh`` for short work, ``-Q sweeps`` for
     sweep chunks. Each worker also runs the reaper of stale runs.
     """
-    from service.dispatch import TASK_QUEUES
+    from service.outbox import QUEUES
     from service.settings import Settings
 
     if Settings().broker_url is None:
         fail("HYPODYN_BROKER_URL is not set: a worker needs a broker (redis://…); without one "
              "hypodyn runs studies in its embedded pool")
     names = [q.strip() for q in queues.split(",") if q.strip()]
-    unknown = sorted(set(names) - set(TASK_QUEUES.values()))
+    unknown = sorted(set(names) - set(QUEUES))
     if not names or unknown:
         fail(f"--queues: unknown queue(s) {', '.join(unknown) or '(none given)'}; "
-             f"known: {', '.join(sorted(set(TASK_QUEUES.values())))}")
-    from worker.celery_app import app
-
+             f"known: {', '.join(QUEUES)}")
     argv = ["worker", f"--queues={','.join(names)}", f"--loglevel={loglevel}"]
     if concurrency is not None:
         argv.append(f"--concurrency={concurrency}")
     if hostname is not None:
         argv.append(f"--hostname={hostname}")
-    app.worker_main(argv)
+    _runtime().run_celery_worker(argv)
+
+
+def _runtime() -> WorkerRuntime:
+    """The installed worker runtime (exit 2 with the reason if there is none)."""
+    from service.runtime import RuntimeUnavailable, load_runtime
+
+    try:
+        return load_runtime()
+    except RuntimeUnavailable as exc:
+        fail(str(exc))
 
 
 @contextmanager
@@ -112,19 +121,6 @@ def _print_table(rows: list[dict[str, Any]], title: str) -> None:
     console.print(table)
 
 
-def prepare_database(settings: Settings) -> None:
-    """Create or upgrade the schema: the migrations when present, else ``create_all``."""
-    try:
-        from service.db.migrations import upgrade_database
-    except ImportError:
-        from service.db.models import Base
-        from service.db.session import engine_for
-
-        Base.metadata.create_all(engine_for(settings))
-        return
-    upgrade_database(settings)
-
-
 def _submit(settings: Settings, design: Design, spec: StudySpec) -> uuid.UUID:
     """Add the study to project "local" of the embedded database and commit; its id."""
     from sqlalchemy import select
@@ -154,7 +150,7 @@ def _follow(settings: Settings, study_id: uuid.UUID) -> None:
 
     from service.db import models
     from service.db.session import session_factory
-    from service.studies import study_progress
+    from service.lifecycle import TERMINAL_STUDY_STATES, study_progress
 
     with Progress("[progress.description]{task.description}", BarColumn(),
                   MofNCompleteColumn(), TimeElapsedColumn(), console=err_console,
@@ -168,7 +164,7 @@ def _follow(settings: Settings, study_id: uuid.UUID) -> None:
             bar.update(runs_bar, total=p["runs_total"],
                        completed=p["runs_total"] - p["queued"] - p["running"])
             bar.update(points_bar, total=p["points_total"], completed=p["points_done"])
-            if study.state in ("completed", "failed", "cancelled"):
+            if study.state in TERMINAL_STUDY_STATES:
                 return
             time.sleep(POLL_S)
 
@@ -184,20 +180,21 @@ def run_local_study(spec: StudySpec, design: Design, data_dir: Path | None = Non
         If the spec does not fit the design (nothing is written).
     """
     from service.db import models
+    from service.db.migrations import upgrade_database
     from service.db.session import session_factory
-    from service.dispatch import start_embedded_pool, stop_embedded_pool
     from service.settings import Settings
 
+    runtime = _runtime()
     with _data_dir(data_dir) as folder:
         settings = Settings(data_dir=folder, database_url=None, broker_url=None,
                             embedded_workers=workers)
-        prepare_database(settings)
+        upgrade_database(settings)
         study_id = _submit(settings, design, spec)
-        start_embedded_pool(settings)
+        runtime.attach(settings)
         try:
             _follow(settings, study_id)
         finally:
-            stop_embedded_pool()
+            runtime.detach()
         with session_factory(settings)() as session:
             study = session.get_one(models.Study, study_id)
             return _result_rows(list(study.runs), spec.analysis.kind), study.state
@@ -217,7 +214,7 @@ def run_study(
     and points, then the table of runs. Exit 1 if the study did not complete."""
     from pydantic import ValidationError
 
-    from service.studies import StudySpec, StudySpecError, spec_error_text
+    from service.study_spec import StudySpec, StudySpecError, spec_error_text
     from solver.reference import reference_design
 
     try:

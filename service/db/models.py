@@ -4,9 +4,9 @@ Every resource belongs to a project (directly or through its parent); queries al
 the caller's project. Arrays live in ``array_blobs``: compressed bytes with dtype, shape, units
 and a SHA-256 checksum verified on read (``service/db/arrays.py``).
 
-Run state machine (``Run.state``): queued → running → succeeded | failed | failed_resource |
-cancelled; a worker-loss redelivery moves running → running with ``attempts`` + 1, and past
-``max_attempts`` to failed_resource.
+Runs and durability analyses are *leased jobs* (:class:`LeasedJob`): the same columns hold
+their state, attempts, dispatch generation and the lease of the worker computing them. Their
+states and every transition live in :mod:`service.lifecycle`.
 """
 
 from __future__ import annotations
@@ -41,11 +41,6 @@ NAMING = {
     "pk": "pk_%(table_name)s",
 }
 
-RUN_STATES = ("queued", "running", "succeeded", "failed", "failed_resource", "cancelled")
-TERMINAL_RUN_STATES = ("succeeded", "failed", "failed_resource", "cancelled")
-STUDY_STATES = ("queued", "running", "completed", "failed", "cancelled")
-
-
 def utcnow() -> datetime:
     return datetime.now(UTC)
 
@@ -56,6 +51,26 @@ class Base(DeclarativeBase):
 
     id: Mapped[uuid.UUID] = mapped_column(Uuid, primary_key=True, default=uuid.uuid4)
     created: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class LeasedJob:
+    """Columns of a job a worker computes under a lease (runs, durability analyses).
+
+    ``generation`` counts dispatches: a message carries the generation it was sent for, and a
+    message of an older generation is stale. ``lease`` is the token of the worker computing the
+    job (None while nobody does), ``worker`` its ``host:pid/thread``, ``heartbeat_at`` its last
+    sign of life; ``attempts`` counts executions started (worker losses included).
+    """
+
+    state: Mapped[str] = mapped_column(String(16), default="queued")
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    generation: Mapped[int] = mapped_column(Integer, default=1)
+    lease: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    heartbeat_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    worker: Mapped[str] = mapped_column(String(200), default="")
+    error: Mapped[str] = mapped_column(Text, default="")
 
 
 class Project(Base):
@@ -144,8 +159,13 @@ class Study(Base):
     runs: Mapped[list[Run]] = relationship(back_populates="study", order_by="Run.index")
 
 
-class Run(Base):
-    """One point of a study's parameter space: a design variant and an analysis."""
+class Run(LeasedJob, Base):
+    """One point of a study's parameter space: a design variant and an analysis.
+
+    ``checkpoint`` holds what a resumed run needs besides its columns: ``chunk_points`` (the
+    chunking fixed at submission) and ``states`` (the final state of each continuation
+    direction, a list of 28 floats, where its next chunk starts).
+    """
 
     __tablename__ = "runs"
     __table_args__ = (UniqueConstraint("study_id", "index"),
@@ -154,18 +174,11 @@ class Run(Base):
                                                 index=True)
     index: Mapped[int] = mapped_column(Integer)
     parameters: Mapped[dict[str, Any]] = mapped_column(JSON)      # field path → value
-    state: Mapped[str] = mapped_column(String(16), default="queued")
-    attempts: Mapped[int] = mapped_column(Integer, default=0)
     chunks_total: Mapped[int] = mapped_column(Integer, default=1)
     chunks_done: Mapped[int] = mapped_column(Integer, default=0)
     points_total: Mapped[int] = mapped_column(Integer, default=0)
     points_done: Mapped[int] = mapped_column(Integer, default=0)
     checkpoint: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
-    heartbeat_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
-    started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
-    finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
-    worker: Mapped[str] = mapped_column(String(200), default="")
-    error: Mapped[str] = mapped_column(Text, default="")
     summary: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)  # modes, LTI …
     study: Mapped[Study] = relationship(back_populates="runs")
 
@@ -229,13 +242,7 @@ class OutboxMessage(Base):
                                                            nullable=True, index=True)
 
 
-#: States of a durability analysis: queued → running → succeeded | failed (a worker-loss
-#: redelivery or a reaped stale one goes back to queued with ``attempts`` + 1).
-DURABILITY_STATES = ("queued", "running", "succeeded", "failed")
-TERMINAL_DURABILITY_STATES = ("succeeded", "failed")
-
-
-class DurabilityAnalysis(Base):
+class DurabilityAnalysis(LeasedJob, Base):
     """A durability analysis of one finished run (``scope`` "run") or of a whole study
     ("study"): a job on a worker, its request and, once succeeded, its results.
 
@@ -244,8 +251,7 @@ class DurabilityAnalysis(Base):
     the K_v map over torque × speed with its contact-loss masks, the LDD/LRD bins, the worst
     tooth per Miner variant, member, flank and mode. ``provenance`` names every input: the
     tooth-history, run and study ids, the solver version, the material data and stress factors
-    used and the resolved duty cycle. ``lease`` is the token of the worker computing it;
-    ``generation`` counts dispatches (stale messages of an older one are skipped).
+    used and the resolved duty cycle.
     """
 
     __tablename__ = "durability_analyses"
@@ -258,15 +264,6 @@ class DurabilityAnalysis(Base):
         ForeignKey("runs.id", ondelete="CASCADE"), nullable=True, index=True)
     scope: Mapped[str] = mapped_column(String(8))                 # run | study
     spec: Mapped[dict[str, Any]] = mapped_column(JSON)
-    state: Mapped[str] = mapped_column(String(16), default="queued")
-    attempts: Mapped[int] = mapped_column(Integer, default=0)
-    generation: Mapped[int] = mapped_column(Integer, default=1)
-    lease: Mapped[str | None] = mapped_column(String(64), nullable=True)
-    heartbeat_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
-    started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
-    finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
-    worker: Mapped[str] = mapped_column(String(200), default="")
-    error: Mapped[str] = mapped_column(Text, default="")
     summary: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     provenance: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
 

@@ -1,17 +1,19 @@
 """Durability analyses: the job, the per-tooth damage table, LDD/LRD and the K_v map. The
-request itself is :class:`service.durability.DurabilityRequest`."""
+request itself is :class:`service.durability.request.DurabilityRequest`."""
 
 from __future__ import annotations
 
 import uuid
-from typing import Any, Literal
+from typing import Any
 
 from pydantic import Field
 
+from service.lifecycle import AnalysisScope, AnalysisState
 from service.schemas.common import MaybeFloat, OutputModel, Resource, UtcDatetime
+from solver.vocabulary import FailureMode, Flank, Member
 
-DurabilityState = Literal["queued", "running", "succeeded", "failed"]
-DurabilityScope = Literal["run", "study"]
+DurabilityState = AnalysisState
+DurabilityScope = AnalysisScope
 
 
 class DurabilityCreated(OutputModel):
@@ -51,9 +53,9 @@ class DamageRowRead(OutputModel):
     safety factor means infinite (the flank is never loaded)."""
 
     miner: str = Field(description="Miner variant below the S-N knee")
-    member: Literal["pinion", "gear"]
-    flank: Literal["drive", "coast"]
-    mode: Literal["bending", "contact"] = Field(
+    member: Member
+    flank: Flank
+    mode: FailureMode = Field(
         description="tooth-root bending, or flank contact (pitting)")
     tooth: int = Field(description="tooth index of the member")
     passes_per_block: float = Field(description="mesh passes of the tooth per block")

@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import uuid
-from typing import Literal
 
 from pydantic import Field
 
 from service.schemas.common import MaybeFloat, OutputModel, Resource
-
-MeshModel = Literal["single", "multi"]
+from solver.vocabulary import LtcaFileFormat, MeshModel
 
 
 class LtcaLoadCaseSummary(OutputModel):
@@ -39,7 +37,7 @@ class LtcaDatasetRead(Resource):
 
     design_id: uuid.UUID = Field(description="the design the data was validated against")
     content_hash: str = Field(description="SHA-256 (hex) of the uploaded bytes")
-    file_format: Literal["csv", "json"] = Field(description="neutral-format flavour")
+    file_format: LtcaFileFormat = Field(description="neutral-format flavour")
     source_tool: str = Field(description="program that produced the data")
     source_version: str = Field(description="version of that program")
     notes: str = Field(description="free-text provenance notes")
@@ -48,7 +46,7 @@ class LtcaDatasetRead(Resource):
 
 
 class MeshInterfaceRow(OutputModel):
-    """Time-averaged parameters of one mesh interface (``service.cli.reports.mesh_rows``)."""
+    """Time-averaged parameters of one mesh interface (``service.reports.mesh_rows``)."""
 
     pair: int = Field(description="tooth-pair label (0 for the single-point mesh)")
     contact_fraction: MaybeFloat = Field(description="fraction of the mesh cycle in contact")

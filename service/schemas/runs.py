@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import uuid
-from typing import Any, Literal
+from typing import Any
 
 from pydantic import Field
 
+from service.lifecycle import RunState
 from service.schemas.common import Resource, UtcDatetime
-
-RunState = Literal["queued", "running", "succeeded", "failed", "failed_resource", "cancelled"]
-StudyState = Literal["queued", "running", "completed", "failed", "cancelled"]
 
 
 class RunRead(Resource):

@@ -1,4 +1,4 @@
-"""Studies and runs. The study specification itself is :class:`service.studies.StudySpec`."""
+"""Studies and runs. The study specification itself is :class:`service.study_spec.StudySpec`."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ from typing import Any
 
 from pydantic import Field
 
+from service.lifecycle import StudyState
 from service.schemas.common import InputModel, OutputModel, Resource, UtcDatetime
-from service.schemas.runs import StudyState
-from service.studies import StudySpec
+from service.study_spec import StudySpec
 
 
 class StudyCreate(InputModel):

@@ -71,6 +71,7 @@ from solver.durability.study import (
     default_duty,
     durability_study,
     duty_from_mapping,
+    pair_class_order,
     stress_factors_from_mapping,
 )
 from solver.durability.wear import (
@@ -147,6 +148,7 @@ __all__ = [
     "mesh_contact_loss",
     "mesh_kinematics",
     "miner_damage",
+    "pair_class_order",
     "passes_per_block",
     "reference_stress_factors",
     "root_stress",

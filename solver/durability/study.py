@@ -16,7 +16,7 @@ approximation; simulate that torque for a faithful history).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -54,6 +54,14 @@ def _frozen_tuple(values: Sequence[npt.ArrayLike]) -> tuple[FloatArray, ...]:
         arr.flags.writeable = False
         out.append(arr)
     return tuple(out)
+
+
+def pair_class_order(pairs: Iterable[int]) -> list[int]:
+    """Pair labels in pair-class order: by P mod m (m the number of pairs of the point), then
+    by label; the order :class:`SimulatedPoint` takes its histories in."""
+    labels = list(pairs)
+    m = len(labels)
+    return sorted(labels, key=lambda p: (p % m, p))
 
 
 @dataclass(frozen=True, eq=False)

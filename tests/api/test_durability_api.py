@@ -24,9 +24,9 @@ from sqlalchemy import select
 
 from service.db.models import Run, Study, ToothHistory
 from service.db.session import session_factory, write_session
-from service.dispatch import start_embedded_pool, stop_embedded_pool
 from tests.api.factories import design_body
 from tests.api.support import Api
+from worker.embedded import start_embedded_pool, stop_embedded_pool
 
 TORQUES = (200.0, 400.0)  # N·m
 FREQUENCIES = (500.0, 1750.0)  # Hz

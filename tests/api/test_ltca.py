@@ -177,14 +177,20 @@ def test_mesh_parameters_are_synthesized_once_and_cached(api: Api) -> None:
     assert row_counts(api.settings)["mesh_parameters"] == 2
 
 
-def test_mesh_of_several_load_cases_needs_a_known_torque(api: Api) -> None:
+def test_mesh_of_several_load_cases_is_the_run_torques(api: Api) -> None:
+    """Data with several load cases give the one at the run torque: the query's, else the
+    design's operating torque (300 N·m), the rule every run follows (solver.mesh_source)."""
     design_id = _design(api)
-    dataset = api.a.post(f"/designs/{design_id}/ltca", content=ltca_csv((300.0, 330.0)),
-                         headers=CSV).json()
-    url = f"/ltca/{dataset['id']}/mesh"
-    r = api.a.get(url)
+    both = api.a.post(f"/designs/{design_id}/ltca", content=ltca_csv((300.0, 330.0)),
+                      headers=CSV).json()
+    default = api.a.get(f"/ltca/{both['id']}/mesh")
+    assert default.status_code == 200 and default.json()["pinion_torque"] == 300.0
+    other = api.a.post(f"/designs/{design_id}/ltca", content=ltca_csv((250.0, 330.0)),
+                       headers=CSV).json()
+    r = api.a.get(f"/ltca/{other['id']}/mesh")
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == "query.torque"
-    assert r.json()["detail"][0]["msg"].startswith("pinion_torque must be given")
+    assert "no load case at pinion torque 300" in r.json()["detail"][0]["msg"]
+    url = f"/ltca/{both['id']}/mesh"
     unknown = api.a.get(url, params={"torque": 123.0})
     assert unknown.status_code == 422
     assert "no load case at pinion torque 123" in unknown.json()["detail"][0]["msg"]
@@ -193,4 +199,5 @@ def test_mesh_of_several_load_cases_needs_a_known_torque(api: Api) -> None:
     secant = api.a.get(url, params={"torque": 300.0}).json()
     assert secant["options"]["stiffness"] == "secant"
     assert secant["interfaces"] != ok.json()["interfaces"]
+    assert secant == default.json() | {"dataset_id": both["id"]}
     assert row_counts(api.settings)["mesh_parameters"] == 2

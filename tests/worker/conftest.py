@@ -19,12 +19,14 @@ from worker_helpers import (
     recreate_pg,
 )
 
-from service.cli.worker import prepare_database
 from service.db import models
+from service.db.migrations import upgrade_database
 from service.db.session import engine_for, write_session
-from service.dispatch import dispatch_pending, stop_embedded_pool
+from service.outbox import dispatch_pending
 from service.settings import Settings
-from service.studies import StudySpec, submit_study
+from service.studies import submit_study
+from service.study_spec import StudySpec
+from worker.embedded import stop_embedded_pool
 
 
 @pytest.fixture(scope="session")
@@ -35,7 +37,7 @@ def pg_database(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Settings]:
     recreate_pg()
     settings = Settings(data_dir=tmp_path_factory.mktemp("pg"), database_url=PG_URL,
                         **TEST_SETTINGS)
-    prepare_database(settings)
+    upgrade_database(settings)
     yield settings
     engine_for(settings).dispose()
 
@@ -44,7 +46,7 @@ def pg_database(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Settings]:
 def sqlite_database(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Settings]:
     settings = Settings(data_dir=tmp_path_factory.mktemp("sqlite"), database_url=None,
                         **TEST_SETTINGS)
-    prepare_database(settings)
+    upgrade_database(settings)
     yield settings
     engine_for(settings).dispose()
 

@@ -15,7 +15,6 @@ import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import pytest
 import redis
@@ -23,7 +22,6 @@ from worker_helpers import (
     Submit,
     assert_exactly_once,
     count,
-    ltca_dataset,
     nltv_spec,
     project_root,
     runs_of,
@@ -33,8 +31,8 @@ from worker_helpers import (
 
 from service.db import models
 from service.db.session import session_factory, write_session
-from service.dispatch import dispatch_pending, enqueue_mesh_synthesis
 from service.durability import DurabilityRequest, submit_durability
+from service.outbox import dispatch_pending
 from service.settings import Settings
 from worker.celery_app import celery_config, make_celery, time_limits
 
@@ -61,8 +59,7 @@ def test_configuration_follows_the_reliability_checklist() -> None:
     assert conf["visibility_timeout"] == 600
     assert conf["task_soft_time_limit"] < conf["task_time_limit"] < 600
     assert time_limits(8) == (6.0, 7.2)
-    assert conf["task_routes"] == {"hypodyn.synthesize_mesh": {"queue": "mesh"},
-                                   "hypodyn.durability": {"queue": "mesh"},
+    assert conf["task_routes"] == {"hypodyn.durability": {"queue": "mesh"},
                                    "hypodyn.run_chunk": {"queue": "sweeps"}}
     app = make_celery(settings, set_as_current=False)
     assert {(q.name, q.exchange.name, q.routing_key) for q in app.conf.task_queues} == {
@@ -150,10 +147,9 @@ def _leased(settings: Settings, study_id: uuid.UUID) -> dict[int, tuple[uuid.UUI
     """pid of the lease holder → (run, chunk), for the chunks being computed."""
     out = {}
     for run in runs_of(settings, study_id):
-        lease: dict[str, Any] | None = (run.checkpoint or {}).get("lease")
-        if run.state == "running" and lease:
-            pid = int(str(lease["worker"]).split(":")[1].split("/")[0])
-            out[pid] = (run.id, int(lease["chunk"]))
+        if run.state == "running" and run.lease:
+            pid = int(run.worker.split(":")[1].split("/")[0])
+            out[pid] = (run.id, run.chunks_done)
     return out
 
 
@@ -188,17 +184,10 @@ def _drained(client: redis.Redis, timeout: float) -> None:
 def test_study_completes_on_two_real_workers(workers: tuple[Settings, list[Worker]],
                                              submit: Submit) -> None:
     settings, _ = workers
-    _, _, dataset_id = ltca_dataset(settings)
-    with write_session(settings) as session:  # short work on the mesh queue
-        enqueue_mesh_synthesis(session, dataset_id)
     t0 = time.monotonic()
     study_id = submit(settings, nltv_spec(n_runs=8, n=4))
     assert wait_for_study(settings, study_id, timeout=60) == "completed"
     print(f"\n8 runs x 4 points on 2 workers: {time.monotonic() - t0:.1f} s")
-    deadline = time.monotonic() + 10
-    while not count(settings, models.MeshParameters, dataset_id=dataset_id):
-        assert time.monotonic() < deadline, "mesh parameters never cached"
-        time.sleep(0.05)
     assert_exactly_once(settings, study_id, points_per_run=4)
     assert _assert_attempts_bounded(settings, study_id) == [1] * 8
     hosts = {r.worker.split("/")[0] for r in runs_of(settings, study_id)}
@@ -281,7 +270,7 @@ def test_sigkill_of_a_prefork_child_mid_sweep(workers: tuple[Settings, list[Work
 def test_a_chunk_that_keeps_killing_its_worker_ends_failed_resource(
         workers: tuple[Settings, list[Worker]], submit: Submit) -> None:
     """The message loop of reject_on_worker_lost (an OOM-killed chunk comes back forever) is
-    cut by the attempt cap in our database (service.md §4.1)."""
+    cut by the attempt cap in our database."""
     settings, started = workers
     body = nltv_spec(n_runs=1, n=40)
     body["space"] = {}
@@ -292,12 +281,11 @@ def test_a_chunk_that_keeps_killing_its_worker_ends_failed_resource(
     while len(killed) < settings.max_attempts:
         assert time.monotonic() < deadline, killed
         (current,) = runs_of(settings, study_id)
-        lease = (current.checkpoint or {}).get("lease")
-        if lease and lease["token"] not in killed:
-            pid = int(str(lease["worker"]).split(":")[1].split("/")[0])
+        if current.lease and current.lease not in killed:
+            pid = int(current.worker.split(":")[1].split("/")[0])
             if any(pid in w.children() for w in started):
                 os.kill(pid, signal.SIGKILL)
-                killed.append(lease["token"])
+                killed.append(current.lease)
         time.sleep(0.005)
     assert wait_for_study(settings, study_id, timeout=30) == "failed"
     (run,) = runs_of(settings, study_id)

@@ -1,6 +1,7 @@
 """The durability job on real databases (SQLite and PostgreSQL), driven by hand: it is
 idempotent (a duplicate or stale message changes nothing), a worker lost mid-analysis costs one
-attempt (the reaper or a redelivery starts the next; past max_attempts the analysis fails),
+attempt (the reaper or a redelivery starts the next; past max_attempts the analysis ends
+failed_resource, like a run),
 an embedded pool that restarts picks up what the last one left, and an input the library
 rejects ends the analysis failed with the located message."""
 
@@ -15,11 +16,12 @@ from worker_helpers import Submit, count, torque_study_spec, wait_for_study
 
 from service.db import models
 from service.db.session import session_factory, write_session
-from service.dispatch import reap_stale_analyses, start_embedded_pool, stop_embedded_pool
-from service.durability import DurabilityRequest, lock_analysis, submit_durability
+from service.durability import DurabilityRequest, submit_durability
+from service.lifecycle import TERMINAL_ANALYSIS_STATES, lock_analysis, utcnow
 from service.settings import Settings
-from service.studies import utcnow
 from worker.durability import execute_durability
+from worker.embedded import start_embedded_pool, stop_embedded_pool
+from worker.reaper import reap_stale_jobs
 
 #: Damage rows of a default analysis: 2 Miner variants × (11 + 41 teeth) × 2 flanks × 2 modes.
 ROWS = 2 * (11 + 41) * 2 * 2
@@ -65,7 +67,7 @@ def test_duplicate_stale_and_redelivered_messages(db: Settings, submit: Submit) 
 
     # its worker died holding the lease: the reaper queues attempt 2, the old message is stale
     stale = _analysis(db, study_id, **LOST, heartbeat_at=utcnow() - timedelta(hours=1))
-    assert reap_stale_analyses(db) == 1
+    assert reap_stale_jobs(db) == 1
     row = _get(db, stale)
     assert (row.state, row.attempts, row.generation) == ("queued", 2, 2)
     assert "silent" in row.error
@@ -74,15 +76,19 @@ def test_duplicate_stale_and_redelivered_messages(db: Settings, submit: Submit) 
     assert _get(db, stale).attempts == 2
     assert count(db, models.DurabilityDamage, analysis_id=stale) == ROWS
 
-    # delivered again while the lease is held: a new attempt, or failed past max_attempts
+    # delivered again while the lease is held: a new attempt, or failed_resource past
+    # max_attempts (the policy of every leased job)
     again = _analysis(db, study_id, **LOST, heartbeat_at=utcnow())
     assert execute_durability(db, again, attempt=1) == "succeeded"
     assert _get(db, again).attempts == 2
     spent = _analysis(db, study_id, **{**LOST, "attempts": db.max_attempts},
                       heartbeat_at=utcnow())
-    assert execute_durability(db, spent, attempt=1) == "failed"
+    assert execute_durability(db, spent, attempt=1) == "failed_resource"
     row = _get(db, spent)
-    assert row.state == "failed" and f"max_attempts={db.max_attempts}" in row.error
+    assert row.state == "failed_resource"
+    assert row.error == (f"delivered again after its worker gone:1/MainThread was lost; "
+                         f"{db.max_attempts} attempts started, max_attempts={db.max_attempts} "
+                         "(killed or out of memory?)")
     assert count(db, models.DurabilityDamage, analysis_id=spent) == 0
 
 
@@ -104,7 +110,7 @@ def test_a_restarted_pool_resumes_and_bad_input_fails_located(db: Settings,
     try:
         for analysis_id in (left, bad):
             deadline = time.monotonic() + 60
-            while _get(db, analysis_id).state not in ("succeeded", "failed"):
+            while _get(db, analysis_id).state not in TERMINAL_ANALYSIS_STATES:
                 assert time.monotonic() < deadline
                 time.sleep(0.05)
         row = _get(db, left)

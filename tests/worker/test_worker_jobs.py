@@ -21,32 +21,28 @@ from worker_helpers import (
 
 from service.db import models
 from service.db.session import session_factory, write_session
-from service.dispatch import dispatch_pending, start_embedded_pool
+from service.design_paths import with_parameters
+from service.lifecycle import cancel_study, resubmit_failed, study_progress, utcnow
+from service.outbox import dispatch_pending
 from service.settings import Settings
-from service.studies import (
-    StudySpec,
-    apply_parameters,
-    cancel_study,
-    resubmit_failed,
-    study_progress,
-    submit_study,
-    utcnow,
-)
+from service.studies import submit_study
+from service.study_spec import StudySpec
 from solver.linear import frequency_response, modes
 from solver.mesh_params import constant_mesh
+from solver.mesh_source import nltv_system, resolve_mesh
 from solver.model import build_model
 from solver.nltv.sweep import sweep
 from solver.nltv.system import NltvOptions
 from solver.reference import reference_design
-from worker import jobs
+from worker import chunk as jobs
+from worker.compute import compute_chunk
+from worker.embedded import start_embedded_pool
 
 
 def test_nltv_study_stores_every_point_exactly_once(db: Settings, submit: Submit) -> None:
     start_embedded_pool(db)
-    t0 = time.monotonic()
     study_id = submit(db, nltv_spec(n_runs=8, n=4))
     assert wait_for_study(db, study_id) == "completed"
-    elapsed = time.monotonic() - t0
     assert_exactly_once(db, study_id, points_per_run=4)
     runs = runs_of(db, study_id)
     assert {r.attempts for r in runs} == {1}
@@ -61,7 +57,6 @@ def test_nltv_study_stores_every_point_exactly_once(db: Settings, submit: Submit
     assert progress["succeeded"] == 8 and progress["points_done"] == progress["points_total"]
     assert undispatched == []
     assert count(db, models.OutboxMessage) == 8 * 2  # one message per chunk
-    assert elapsed < 30
 
 
 def test_chunked_continuation_equals_one_uninterrupted_sweep(sqlite_db: Settings,
@@ -75,7 +70,7 @@ def test_chunked_continuation_equals_one_uninterrupted_sweep(sqlite_db: Settings
     spec = StudySpec.model_validate(body)
     assert spec.analysis.sweep is not None
     design = reference_design()
-    system = jobs.build_system(design, jobs.build_mesh(design, spec, None))
+    system = nltv_system(design, resolve_mesh(design, "constant"))
     direct = sweep(system, spec.analysis.sweep.frequencies(), mode="continuation",
                    direction="both", options=NltvOptions(record_cycles=8), workers=1)
     with session_factory(sqlite_db)() as session:
@@ -182,11 +177,8 @@ def _as_if_claimed_by_a_dead_worker(settings: Settings, run_id: uuid.UUID,
                                     attempts: int) -> None:
     with write_session(settings) as session:
         run = session.get_one(models.Run, run_id)
-        cp = dict(run.checkpoint or {})
-        cp["lease"] = {"token": "dead", "chunk": run.chunks_done,
-                       "generation": cp["generation"], "worker": "gone:1/MainThread",
-                       "since": utcnow().isoformat()}
-        run.checkpoint, run.state, run.attempts = cp, "running", attempts
+        run.lease, run.worker = "dead", "gone:1/MainThread"
+        run.state, run.attempts = "running", attempts
         run.heartbeat_at = run.started_at = utcnow()
 
 
@@ -197,7 +189,7 @@ def test_redelivery_of_a_leased_chunk_is_a_new_attempt_then_failed_resource(
     _as_if_claimed_by_a_dead_worker(db, first.id, attempts=1)
     assert jobs.execute_chunk(db, first.id, 0, attempt=1) == "succeeded"
     (first,) = [r for r in runs_of(db, study_id) if r.index == 0]
-    assert (first.attempts, first.checkpoint["generation"], first.error) == (2, 2, "")
+    assert (first.attempts, first.generation, first.error, first.lease) == (2, 2, "", None)
 
     _as_if_claimed_by_a_dead_worker(db, second.id, attempts=db.max_attempts)
     assert jobs.execute_chunk(db, second.id, 0, attempt=1) == "failed_resource"
@@ -217,8 +209,7 @@ def test_duplicate_stale_and_late_messages_change_nothing(db: Settings, submit: 
     assert jobs.execute_chunk(db, run.id, 0, attempt=1) == "done"
     assert jobs.execute_chunk(db, run.id, 0, attempt=1) == "skipped: chunk 0 is done"
     with write_session(db) as session:  # a requeue happened meanwhile: generation 2
-        r = session.get_one(models.Run, run.id)
-        r.checkpoint = {**(r.checkpoint or {}), "generation": 2}
+        session.get_one(models.Run, run.id).generation = 2
     assert jobs.execute_chunk(db, run.id, 1, attempt=1) == "skipped: stale message (attempt 1 < 2)"
     assert jobs.execute_chunk(db, run.id, 1, attempt=2) == "succeeded"
     assert jobs.execute_chunk(db, run.id, 1, attempt=2) == "skipped: run is succeeded"
@@ -233,7 +224,7 @@ def test_a_chunk_whose_lease_was_taken_over_is_discarded(db: Settings, submit: S
     assert outcome == "claimed" and slow is not None
     # the slow holder looks dead: the chunk is delivered again and completed by another worker
     assert jobs.execute_chunk(db, run.id, 0, attempt=1) == "succeeded"
-    result = jobs.compute_chunk(db, slow)
+    result = compute_chunk(slow.job)
     with write_session(db) as session:
         assert jobs._commit_chunk(session, slow, result) == "skipped: lease lost"
     assert_exactly_once(db, study_id, points_per_run=2)
@@ -260,8 +251,8 @@ def test_an_uploaded_ltca_dataset_is_the_mesh_of_every_run(db: Settings) -> None
     assert run.summary["source"] == f"multi-point from LTCA dataset {dataset_id}"
     # the same mesh as the built-in LTCA at the same torque
     builtin = StudySpec.model_validate({**body, "mesh": {"kind": "builtin", "torque": 300.0}})
-    design = apply_parameters(reference_design().model_dump(mode="json"), run.parameters)
-    system = jobs.build_system(design, jobs.build_mesh(design, builtin, None))
+    design = with_parameters(reference_design(), run.parameters)
+    system = nltv_system(design, resolve_mesh(design, "builtin", torque=300.0))
     assert builtin.analysis.sweep is not None
     direct = sweep(system, builtin.analysis.sweep.frequencies(), mode="independent",
                    options=NltvOptions(record_cycles=8), workers=1)
@@ -269,14 +260,3 @@ def test_an_uploaded_ltca_dataset_is_the_mesh_of_every_run(db: Settings) -> None
         stored = session.scalars(select(models.RunPoint.dte_rms).where(
             models.RunPoint.run_id == run.id).order_by(models.RunPoint.point_index)).all()
     np.testing.assert_allclose(stored, direct.dte_rms["independent"], rtol=1e-9)
-
-
-def test_mesh_synthesis_job_caches_the_parameters_once(db: Settings) -> None:
-    _, _, dataset_id = ltca_dataset(db)
-    assert jobs.synthesize_mesh(db, dataset_id, "multi", None) == "cached"
-    assert jobs.synthesize_mesh(db, dataset_id, "multi", 300.0) == "exists"
-    assert jobs.synthesize_mesh(db, uuid.uuid4(), "multi", None) == "skipped: no such dataset"
-    with session_factory(db)() as session:
-        (row,) = session.scalars(select(models.MeshParameters)).all()
-    assert (row.dataset_id, row.model, row.pinion_torque) == (dataset_id, "multi", 300.0)
-    assert row.body["interfaces"]

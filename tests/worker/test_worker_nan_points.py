@@ -10,7 +10,8 @@ from sqlalchemy import select
 from service.db import models
 from service.db.session import session_factory, write_session
 from service.settings import Settings
-from worker.jobs import PointRow, _store_points
+from worker.chunk import _store_points
+from worker.compute import PointRow
 
 COLUMNS: dict[str, Any] = {
     "status": "periodic", "period": 1, "dte_rms": 1e-6, "dte_peak_to_peak": 3e-6,

@@ -12,10 +12,11 @@ from worker_helpers import Submit, assert_exactly_once, count, nltv_spec, runs_o
 
 from service.db import models
 from service.db.session import session_factory, write_session
-from service.dispatch import reap_stale_runs, start_embedded_pool
+from service.lifecycle import utcnow
 from service.settings import Settings
-from service.studies import utcnow
-from worker import jobs
+from worker.chunk import execute_chunk
+from worker.embedded import start_embedded_pool
+from worker.reaper import reap_stale_jobs
 
 TIMEOUT_S = 5.0
 
@@ -29,11 +30,8 @@ def _stale(settings: Settings, run_id: uuid.UUID, attempts: int, lease: bool = T
     """As if a worker claimed (or finished) a chunk of the run ``age_s`` ago and died."""
     with write_session(settings) as session:
         run = session.get_one(models.Run, run_id)
-        cp = dict(run.checkpoint or {})
-        cp["lease"] = None if not lease else {
-            "token": "dead", "chunk": run.chunks_done, "generation": cp["generation"],
-            "worker": "gone:7/MainThread", "since": utcnow().isoformat()}
-        run.checkpoint, run.state, run.attempts = cp, "running", attempts
+        run.lease = "dead" if lease else None
+        run.worker, run.state, run.attempts = "gone:7/MainThread", "running", attempts
         run.heartbeat_at = run.started_at = utcnow() - timedelta(seconds=age_s)
 
 
@@ -47,13 +45,12 @@ def test_a_silent_lease_holder_is_requeued_from_the_checkpoint(db: Settings,
     settings = _fast(db)
     study_id = submit(settings, nltv_spec(n_runs=1, n=4), dispatch=False)
     (run,) = runs_of(settings, study_id)
-    assert jobs.execute_chunk(settings, run.id, 0, attempt=1) == "done"  # chunk 0 of 2
+    assert execute_chunk(settings, run.id, 0, attempt=1) == "done"  # chunk 0 of 2
     _stale(settings, run.id, attempts=1)
-    assert reap_stale_runs(settings) == 1  # embedded pool not running: nothing dispatched
+    assert reap_stale_jobs(settings) == 1  # embedded pool not running: nothing dispatched
     after = _run(settings, run.id)
     assert (after.state, after.attempts, after.chunks_done) == ("running", 2, 1)
-    assert after.checkpoint is not None
-    assert after.checkpoint["lease"] is None and after.checkpoint["generation"] == 2
+    assert after.lease is None and after.generation == 2
     assert after.error == (f"worker gone:7/MainThread silent for more than {TIMEOUT_S:g} s "
                            "in chunk 1")
     with session_factory(settings)() as session:
@@ -62,7 +59,7 @@ def test_a_silent_lease_holder_is_requeued_from_the_checkpoint(db: Settings,
     # the submission's and chunk 1's messages (never sent: no pool) are stale now
     assert sorted((m.payload["chunk"], m.payload["attempt"]) for m in queued) == [
         (0, 1), (1, 1), (1, 2)]
-    assert reap_stale_runs(settings) == 0  # no lease any more: not stale again
+    assert reap_stale_jobs(settings) == 0  # no lease any more: not stale again
     start_embedded_pool(settings)  # drains the outbox; chunk 1 completes the run
     assert wait_for_study(settings, study_id) == "completed"
     assert _run(settings, run.id).attempts == 2
@@ -75,7 +72,7 @@ def test_past_max_attempts_the_run_fails_as_failed_resource(db: Settings,
     study_id = submit(settings, nltv_spec(n_runs=1, n=2), dispatch=False)
     (run,) = runs_of(settings, study_id)
     _stale(settings, run.id, attempts=settings.max_attempts)
-    assert reap_stale_runs(settings) == 1
+    assert reap_stale_jobs(settings) == 1
     after = _run(settings, run.id)
     assert (after.state, after.attempts) == ("failed_resource", settings.max_attempts)
     assert after.error == (f"worker gone:7/MainThread silent for more than {TIMEOUT_S:g} s in "
@@ -91,13 +88,13 @@ def test_runs_between_chunks_and_fresh_runs_are_not_stale(db: Settings, submit: 
     waiting, fresh = runs_of(settings, study_id)
     _stale(settings, waiting.id, attempts=1, lease=False)  # next chunk waits in the queue
     _stale(settings, fresh.id, attempts=1, age_s=TIMEOUT_S / 5)
-    assert reap_stale_runs(settings) == 0
+    assert reap_stale_jobs(settings) == 0
     assert {(r.state, r.attempts) for r in runs_of(settings, study_id)} == {("running", 1)}
 
 
 def test_outbox_rows_nobody_sent_are_dispatched(db: Settings, submit: Submit) -> None:
     start_embedded_pool(db)
     study_id = submit(db, nltv_spec(n_runs=2, n=2), dispatch=False)  # the sender "crashed"
-    assert reap_stale_runs(db) == 0
+    assert reap_stale_jobs(db) == 0
     assert wait_for_study(db, study_id) == "completed"
     assert_exactly_once(db, study_id, points_per_run=2)

@@ -16,15 +16,8 @@ from service import repository
 from service.db import models
 from service.db.session import engine_for, write_session
 from service.settings import Settings
-from service.studies import (
-    SpaceSpec,
-    StudySpec,
-    StudySpecError,
-    chunk_plan,
-    expand_space,
-    spec_error_text,
-    submit_study,
-)
+from service.studies import chunk_plan, expand_space, submit_study
+from service.study_spec import SpaceSpec, StudySpec, StudySpecError, spec_error_text
 from solver.design import parse_design
 from solver.reference import reference_design_dict
 

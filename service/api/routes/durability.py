@@ -9,7 +9,7 @@ study or analysis is 404. Results of an analysis that has not succeeded are 409.
 from __future__ import annotations
 
 import uuid
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 from fastapi import APIRouter, BackgroundTasks, Body, HTTPException, Query, Response, status
 from sqlalchemy import func, select
@@ -27,17 +27,16 @@ from service.db.models import (
     Run,
     Study,
 )
-from service.dispatch import dispatch_pending
 from service.durability import (
     DurabilityConflict,
     DurabilityInputError,
     DurabilityRequest,
-    damage_series,
-    damage_table,
-    stored_dynamic_factor_map,
     submit_durability,
 )
+from service.durability.results import damage_series, damage_table, stored_dynamic_factor_map
 from service.export import MEDIA_TYPES, ExportFormat, encode
+from service.lifecycle import AnalysisState
+from service.outbox import dispatch_pending
 from service.plots import durability_damage_figure, dynamic_factor_map_figure
 from service.schemas.common import Message, Page
 from service.schemas.durability import (
@@ -49,6 +48,9 @@ from service.schemas.durability import (
     LoadDistributionRead,
 )
 from service.settings import Settings
+from solver.vocabulary import FailureMode as Mode
+from solver.vocabulary import Flank, Member
+from solver.vocabulary import MinerVariant as Miner
 
 router = APIRouter(tags=["durability"])
 
@@ -74,8 +76,9 @@ def _analysis_or_404(session: Session, project: Project, analysis_id: uuid.UUID
 def _succeeded(session: Session, project: Project, analysis_id: uuid.UUID
                ) -> DurabilityAnalysis:
     analysis = _analysis_or_404(session, project, analysis_id)
-    if analysis.state != "succeeded" or analysis.summary is None:
-        why = f": {analysis.error}" if analysis.error and analysis.state == "failed" else ""
+    if analysis.state != AnalysisState.succeeded or analysis.summary is None:
+        failed = analysis.state in (AnalysisState.failed, AnalysisState.failed_resource)
+        why = f": {analysis.error}" if analysis.error and failed else ""
         raise HTTPException(status.HTTP_409_CONFLICT,
                             detail=f"durability analysis is {analysis.state}{why}; results "
                                    "once it has succeeded")
@@ -149,10 +152,6 @@ def get_durability(analysis_id: uuid.UUID, session: SessionDep, project: Current
     return DurabilityRead.model_validate(_analysis_or_404(session, project, analysis_id))
 
 
-Member = Literal["pinion", "gear"]
-Flank = Literal["drive", "coast"]
-Mode = Literal["bending", "contact"]
-Miner = Literal["original", "elementary", "haibach"]
 
 
 @router.get("/durability/{analysis_id}/damage", responses=NOT_READY,

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import uuid
 from dataclasses import dataclass
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response, status
 from starlette.datastructures import UploadFile
@@ -18,17 +18,19 @@ from service.db.models import LtcaDataset
 from service.db.session import write_session
 from service.repository import mesh_parameters_body as mesh_body
 from service.schemas.common import Page
-from service.schemas.ltca import LtcaDatasetRead, MeshModel, MeshParametersRead
+from service.schemas.ltca import LtcaDatasetRead, MeshParametersRead
 from solver.design import parse_design
 from solver.errors import LtcaFormatError, SolverInputError
 from solver.ltca.data import LtcaData
 from solver.ltca.format import loads, loads_csv, loads_json
-from solver.synthesis import SynthesisOptions, synthesize
+from solver.mesh_source import load_case_torque, resolve_mesh, run_torque
+from solver.synthesis import SynthesisOptions
+from solver.vocabulary import Flank, LtcaFileFormat, MeshModel, StiffnessDefinition, UnloadedTe
 
 router = APIRouter(tags=["ltca"])
 
 #: Raw-body media types and the format they announce.
-MEDIA_FORMATS: dict[str, Literal["csv", "json"]] = {
+MEDIA_FORMATS: dict[str, LtcaFileFormat] = {
     "text/csv": "csv", "application/json": "json"}
 _UPLOAD_BODY = {
     "required": True,
@@ -48,7 +50,7 @@ _UPLOAD_BODY = {
 class Upload:
     raw: bytes
     #: csv or json where the media type (or file name) says so; None: sniff the content.
-    hint: Literal["csv", "json"] | None
+    hint: LtcaFileFormat | None
 
 
 async def read_upload(request: Request, settings: SettingsDep) -> Upload:
@@ -82,7 +84,7 @@ async def read_upload(request: Request, settings: SettingsDep) -> Upload:
     return Upload(raw, hint)
 
 
-def _parse(upload: Upload, design_body: dict[str, Any]) -> tuple[LtcaData, Literal["csv", "json"]]:
+def _parse(upload: Upload, design_body: dict[str, Any]) -> tuple[LtcaData, LtcaFileFormat]:
     """Decode and validate against the design; 422 listing every problem with its location."""
     try:
         text = upload.raw.decode("utf-8")
@@ -180,36 +182,39 @@ def get_mesh(
     torque: Annotated[float | None, Query(
         description="pinion torque of the load case, N·m; needed when the data hold several")
     ] = None,
-    unloaded_te: Annotated[Literal["per_pair", "common"], Query(
+    unloaded_te: Annotated[UnloadedTe, Query(
         description="per-pair or common unloaded TE")] = "per_pair",
-    stiffness: Annotated[Literal["secant", "incremental"], Query(
+    stiffness: Annotated[StiffnessDefinition, Query(
         description="secant or incremental mesh stiffness")] = "secant",
-    flank: Annotated[Literal["drive", "coast"], Query(description="flank")] = "drive",
+    flank: Annotated[Flank, Query(description="flank")] = "drive",
 ) -> MeshParametersRead:
-    """Per-interface time-averaged parameters and per-roll-angle arrays (physics.md §2). The
-    result is cached per (dataset, model, torque, options); a miss is computed in the request
-    (milliseconds)."""
+    """Per-interface time-averaged parameters and per-roll-angle arrays: the mesh a run at
+    pinion torque ``torque`` (default the design's operating torque) synthesizes from this
+    dataset (:mod:`solver.mesh_source`: data with one load case give that load case). The
+    result is cached per (dataset, model, load case, options); a miss is computed in the
+    request (milliseconds)."""
     dataset = _dataset_or_404(session, project, dataset_id)
     options = SynthesisOptions(unloaded_te=unloaded_te, stiffness=stiffness, flank=flank)
     options_hash = repository.synthesis_options_hash(options)
-    torques = dataset.summary["torques"]
-    requested = torques[0] if torque is None and len(torques) == 1 else torque
-    cached = None if requested is None else repository.get_mesh_parameters(
-        session=session, dataset_id=dataset.id, model=model, pinion_torque=requested,
+    row = repository.get_design(session=session, project_id=project.id,
+                                design_id=dataset.design_id)
+    assert row is not None  # same project, and designs cascade to their datasets
+    design = parse_design(row.body)
+    case = load_case_torque(dataset.summary["torques"], run_torque(design, torque))
+    cached = repository.get_mesh_parameters(
+        session=session, dataset_id=dataset.id, model=model, pinion_torque=case,
         options_hash=options_hash)
     if cached is not None:
         return MeshParametersRead.model_validate({"dataset_id": dataset.id, **cached.body})
-    design = repository.get_design(session=session, project_id=project.id,
-                                   design_id=dataset.design_id)
-    assert design is not None  # same project, and designs cascade to their datasets
-    solver_design = parse_design(design.body)
-    data = loads(repository.ltca_text(session=session, dataset=dataset), solver_design)
+    data = loads(repository.ltca_text(session=session, dataset=dataset), design)
     try:
-        table = synthesize(data, solver_design, model=model, pinion_torque=requested,
-                           options=options)
+        mesh = resolve_mesh(design, "ltca", ltca=data, model=model, torque=torque,
+                            options=options)
     except SolverInputError as exc:
         raise unprocessable([problem("query.torque" if "torque" in str(exc) else "query",
                                      str(exc))]) from None
+    assert mesh.table is not None  # an LTCA mesh is synthesized
+    table = mesh.table
     body = mesh_body(table)
     session.rollback()  # end the read transaction before writing the cache row
     with write_session(settings) as cache:

@@ -25,6 +25,7 @@ from service.export import (
     provenance,
     tooth_histories_table,
 )
+from service.lifecycle import RunState
 from service.plots import run_points_figure, tooth_history_figure
 from service.schemas.common import Page
 from service.schemas.results import (
@@ -35,7 +36,7 @@ from service.schemas.results import (
     ToothHistoryEntry,
     ToothHistoryRead,
 )
-from service.schemas.runs import RunRead, RunState
+from service.schemas.runs import RunRead
 
 router = APIRouter()
 

@@ -1,5 +1,6 @@
 """Studies: submission (expanded into runs by service.studies), progress, cancellation and
-resubmission of failed runs. Work is enqueued only after the commit, from the outbox."""
+resubmission of failed runs (service.lifecycle). Work is sent only after the commit, from the
+outbox (service.outbox)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ from service import repository
 from service.api.deps import CurrentProject, Limit, Offset, SessionDep, SettingsDep
 from service.api.errors import not_found, problem, unprocessable
 from service.db.models import Project, Study
-from service.dispatch import dispatch_pending
+from service.lifecycle import cancel_study, resubmit_failed, study_progress
+from service.outbox import dispatch_pending
 from service.schemas.common import Page
 from service.schemas.studies import (
     ResubmitResult,
@@ -24,13 +26,8 @@ from service.schemas.studies import (
     StudyRead,
     StudySummary,
 )
-from service.studies import (
-    StudySpecError,
-    cancel_study,
-    resubmit_failed,
-    study_progress,
-    submit_study,
-)
+from service.studies import submit_study
+from service.study_spec import StudySpecError
 
 router = APIRouter(prefix="/studies", tags=["studies"])
 
@@ -45,10 +42,7 @@ def _study_or_404(session: Session, project: Project, study_id: uuid.UUID) -> St
 
 
 def _read(session: Session, study: Study) -> StudyRead:
-    counts = dict(study_progress(session, study))
-    if "points_total" not in counts:
-        counts["points_done"] = sum(r.points_done for r in study.runs)
-        counts["points_total"] = sum(r.points_total for r in study.runs)
+    counts = study_progress(session, study)
     return StudyRead.model_validate({
         **{k: getattr(study, k) for k in StudyRead.model_fields if k != "progress"},
         "progress": StudyProgress.model_validate(counts)})
@@ -135,29 +129,25 @@ def get_study(study_id: uuid.UUID, session: SessionDep, project: CurrentProject)
     return _read(session, _study_or_404(session, project, study_id))
 
 
-@router.post("/{study_id}/cancel", summary="Cancel a study (running runs stop cooperatively)",
-             responses={409: {"description": "the study cannot be cancelled"}})
+@router.post("/{study_id}/cancel", summary="Cancel a study (running runs stop cooperatively)")
 def cancel(study_id: uuid.UUID, session: SessionDep, settings: SettingsDep,
            project: CurrentProject, background: BackgroundTasks) -> StudyRead:
+    """Queued runs are cancelled now, running runs at their next chunk boundary; a study
+    that has ended is left as it is."""
     study = _study_or_404(session, project, study_id)
-    try:
-        cancel_study(session, study)
-    except ValueError as exc:
-        raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
+    cancel_study(session, study)
     session.commit()
     background.add_task(dispatch_pending, settings)
     return _read(session, study)
 
 
-@router.post("/{study_id}/resubmit", summary="Queue the study's failed runs again",
-             responses={409: {"description": "the study cannot be resubmitted"}})
+@router.post("/{study_id}/resubmit", summary="Queue the study's failed runs again")
 def resubmit(study_id: uuid.UUID, session: SessionDep, settings: SettingsDep,
              project: CurrentProject, background: BackgroundTasks) -> ResubmitResult:
+    """Failed and failed_resource runs go back to the queue, resuming from their checkpoints;
+    a study whose cancellation was requested resubmits nothing."""
     study = _study_or_404(session, project, study_id)
-    try:
-        n = resubmit_failed(session, study)
-    except ValueError as exc:
-        raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
+    n = resubmit_failed(session, study)
     session.commit()
     background.add_task(dispatch_pending, settings)
     return ResubmitResult(resubmitted=n)
