@@ -30,8 +30,9 @@ Package map:
 * ``vocabulary``: the closed sets of names (flanks, members, mesh models, sweep directions,
   point statuses, regimes, …) as ``Literal`` types with their value tuples.
 
-This package re-exports only the entry points below, so ``import solver`` stays cheap (numpy and
-pydantic); the numerical modules are imported where used (some need scipy or numba).
+This package re-exports only the entry points below, and imports the ones that need pydantic on
+first access, so ``import solver`` (and ``import solver.vocabulary``) stays cheap; the numerical
+modules are imported where used (some need scipy or numba).
 
 Examples
 --------
@@ -42,9 +43,14 @@ Examples
 
 from __future__ import annotations
 
-from solver.design import Design, parse_design
+import importlib
+from typing import TYPE_CHECKING
+
 from solver.errors import ConvergenceError, LtcaFormatError, SolverInputError
-from solver.reference import reference_design
+
+if TYPE_CHECKING:
+    from solver.design import Design, parse_design
+    from solver.reference import reference_design
 
 __all__ = [
     "ConvergenceError",
@@ -54,3 +60,14 @@ __all__ = [
     "parse_design",
     "reference_design",
 ]
+
+#: Re-exported names imported on first access (PEP 562), by module.
+_LAZY = {"Design": "solver.design", "parse_design": "solver.design",
+         "reference_design": "solver.reference"}
+
+
+def __getattr__(name: str) -> object:
+    """The lazily re-exported names (see ``_LAZY``)."""
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -4,19 +4,19 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import typer
-from matplotlib.figure import Figure
 from rich.console import Console
 
-from solver.design import Design, parse_design
-from solver.errors import SolverInputError
-from solver.ltca.data import LtcaData
-from solver.ltca.format import loads
-from solver.mesh_source import ResolvedMesh, resolve_mesh
-from solver.synthesis import SynthesisOptions
-from solver.vocabulary import MeshModel, StiffnessDefinition, UnloadedTe
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from solver.design import Design
+    from solver.ltca.data import LtcaData
+    from solver.mesh_source import ResolvedMesh
+    from solver.vocabulary import MeshModel, StiffnessDefinition, UnloadedTe
+
 
 console = Console()
 err_console = Console(stderr=True, soft_wrap=True)  # errors and logs are never re-wrapped
@@ -37,6 +37,9 @@ def read_text(path: Path, what: str) -> str:
 
 def load_design(path: Path) -> Design:
     """Read and validate a design JSON file; exit 2 naming every invalid field."""
+    from solver.design import parse_design
+    from solver.errors import SolverInputError
+
     text = read_text(path, "design")
     try:
         data = json.loads(text)
@@ -52,6 +55,9 @@ def load_design(path: Path) -> Design:
 
 def load_ltca(path: Path, design: Design | None) -> LtcaData:
     """Read an LTCA file in the neutral format (CSV or JSON), validated against ``design``."""
+    from solver.errors import SolverInputError
+    from solver.ltca.format import loads
+
     try:
         return loads(read_text(path, "LTCA file"), design)
     except SolverInputError as exc:
@@ -70,6 +76,10 @@ def mesh_source(
 ) -> ResolvedMesh:
     """The mesh of ``--ltca FILE``, ``--synthetic`` (the built-in LTCA) or, without either,
     the design's constant mesh (:func:`solver.mesh_source.resolve_mesh`: the torque rule)."""
+    from solver.errors import SolverInputError
+    from solver.mesh_source import resolve_mesh
+    from solver.synthesis import SynthesisOptions
+
     if ltca is not None and synthetic:
         fail("give either --ltca FILE or --synthetic, not both")
     options = SynthesisOptions(unloaded_te=unloaded_te, stiffness=stiffness)

@@ -6,25 +6,20 @@ import json
 import shutil
 import time
 from pathlib import Path
-from typing import Any
-
-import numpy as np
-from rich.table import Table
+from typing import TYPE_CHECKING, Any
 
 from service.cli.common import console, err_console, save_figure
-from service.reports import frequency_table_csv, mesh_rows, modes_payload
-from solver.design import Design
-from solver.linear import campbell, compare_models, frequency_response, modes
-from solver.ltca.builtin import generate_ltca
-from solver.ltca.format import dumps_csv
-from solver.mesh_params import constant_mesh
-from solver.model import build_model, static_equilibrium
-from solver.reference import reference_design
-from solver.synthesis import synthesize
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from solver.design import Design
 
 
 def _peaks(freqs: np.ndarray, amp: np.ndarray, n: int = 4) -> list[float]:
     """Frequencies of the ``n`` largest local maxima of ``amp``, ascending."""
+    import numpy as np
+
     inner = np.flatnonzero((amp[1:-1] > amp[:-2]) & (amp[1:-1] >= amp[2:])) + 1
     top = inner[np.argsort(amp[inner])[::-1][:n]]
     return sorted(float(freqs[i]) for i in top)
@@ -32,12 +27,22 @@ def _peaks(freqs: np.ndarray, amp: np.ndarray, n: int = 4) -> list[float]:
 
 def run_demo(out: Path, as_json: bool = False) -> dict[str, Any]:
     """Run every analysis on the reference design; write PNGs, CSVs and summary.json to out."""
+    import numpy as np
+
     from service.plots import (
         campbell_figure,
         frequency_response_figure,
         mesh_parameters_figure,
         modes_figure,
     )
+    from service.reports import frequency_table_csv, mesh_rows, modes_payload
+    from solver.linear import campbell, compare_models, frequency_response, modes
+    from solver.ltca.builtin import generate_ltca
+    from solver.ltca.format import dumps_csv
+    from solver.mesh_params import constant_mesh
+    from solver.model import build_model, static_equilibrium
+    from solver.reference import reference_design
+    from solver.synthesis import synthesize
 
     start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
@@ -133,6 +138,8 @@ def _torque_study(design: Design, out: Path) -> tuple[list[dict[str, Any]], str]
 
 
 def _print(summary: dict[str, Any], modal: dict[str, Any]) -> None:
+    from rich.table import Table
+
     cr = summary["loaded_contact_ratio"]
     console.print(
         f"[bold]{summary['design']}[/]: loaded contact ratio "

@@ -14,30 +14,19 @@ import json as jsonlib
 import math
 from dataclasses import asdict
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
-import numpy as np
 import typer
 
 from service.cli.common import err_console, fail, load_design, print_json, read_text, save_figure
-from service.durability.report import UNITS, damage_rows, study_report
-from service.durability.request import DEFAULT_BLOCK_S, DEFAULT_REQUIRED_LIFE_H
-from service.export import hypodyn_version
-from service.plots import durability_damage_figure, dynamic_factor_map_figure
-from solver.design import Design
-from solver.durability import (
-    RESIDUE_MODES,
-    MaterialData,
-    SimulatedPoint,
-    default_duty,
-    durability_study,
-    duty_from_mapping,
-    iso_case_carburized,
-    material_from_mapping,
-    pair_class_order,
-    stress_factors_from_mapping,
-)
+from service.durability.defaults import DEFAULT_BLOCK_S, DEFAULT_REQUIRED_LIFE_H
 from solver.errors import SolverInputError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from solver.design import Design
+    from solver.durability import MaterialData, SimulatedPoint
 
 TOOTH_COLUMNS = ("direction", "point", "mesh_frequency_hz", "pair", "time", "force")
 QUASI_STATIC = "quasi_static_force"
@@ -92,6 +81,10 @@ def load_points(
 ) -> tuple[list[SimulatedPoint], list[str]]:
     """Simulated points of a per-tooth Parquet file (with its summary CSV when present), and
     notes on what had to be assumed."""
+    import numpy as np
+
+    from solver.durability import SimulatedPoint
+
     table = _read_tooth_table(path)
     cols = {c: table.column(c).to_pylist() for c in ("direction", "point", "pair")}
     arrays = {
@@ -141,6 +134,10 @@ def _histories(
 ) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
     """Force and quasi-static histories per pair, time-ordered, in pair-class order P mod m
     (m the number of pairs of the point)."""
+    import numpy as np
+
+    from solver.durability import pair_class_order
+
     force, quasi = [], []
     for pair in pair_class_order(by_pair):
         rows = np.asarray(by_pair[pair])
@@ -174,6 +171,8 @@ def write_table(rows: list[dict[str, Any]], path: Path, metadata: dict[str, Any]
 
 
 def _material(path: Path | None, miner: str | None) -> MaterialData:
+    from solver.durability import iso_case_carburized, material_from_mapping
+
     data = _read_json(path, "material file") if path is not None else {}
     if miner is not None:
         data = {**data, **{m: {**data.get(m, {}), "miner": miner} for m in ("bending", "contact")}}
@@ -222,6 +221,17 @@ def durability(
     simulated torque. Stresses use the simplified mean-point factors unless --stress-factors
     gives them; the simulated force already holds the dynamics, so K_v is not applied.
     """
+    from service.durability.report import UNITS, damage_rows, study_report
+    from service.export import hypodyn_version
+    from service.plots import durability_damage_figure, dynamic_factor_map_figure
+    from solver.durability import (
+        RESIDUE_MODES,
+        default_duty,
+        durability_study,
+        duty_from_mapping,
+        stress_factors_from_mapping,
+    )
+
     if out is not None and out.suffix.lower() not in (".csv", ".parquet"):
         fail(f"--out must end in .csv or .parquet, not {out.suffix!r}")
     if residue not in RESIDUE_MODES:

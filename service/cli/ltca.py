@@ -3,17 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.table import Table
 
 from service.cli.common import console, fail, load_design, print_json, read_text
-from service.reports import ltca_load_cases
 from solver.errors import LtcaFormatError, SolverInputError
-from solver.ltca.builtin import generate_ltca
-from solver.ltca.data import LtcaData
-from solver.ltca.format import dumps_csv, dumps_json, loads
+
+if TYPE_CHECKING:
+    from solver.ltca.data import LtcaData
 
 ltca_app = typer.Typer(
     help="LTCA data: generate with the built-in LTCA, check files.", no_args_is_help=True
@@ -23,6 +21,10 @@ ltca_app = typer.Typer(
 
 
 def _print_summary(data: LtcaData, title: str) -> None:
+    from rich.table import Table
+
+    from service.reports import ltca_load_cases
+
     table = Table(title=title)
     for col in (
         "torque (N·m)",
@@ -61,6 +63,10 @@ def synth(
     json: Annotated[bool, typer.Option("--json", help="print a JSON summary")] = False,
 ) -> None:
     """Generate LTCA data from the design's blank geometry and ease-off."""
+    from service.reports import ltca_load_cases
+    from solver.ltca.builtin import generate_ltca
+    from solver.ltca.format import dumps_csv, dumps_json
+
     design = load_design(design_file)
     torques = torque or [design.operating.pinion_torque]
     if out is not None and out.suffix.lower() not in (".csv", ".json"):
@@ -93,6 +99,9 @@ def check(
     json: Annotated[bool, typer.Option("--json", help="print a JSON report")] = False,
 ) -> None:
     """Validate an LTCA file; exit 1 listing every problem with its row and column."""
+    from service.reports import ltca_load_cases
+    from solver.ltca.format import loads
+
     design = load_design(design_file) if design_file is not None else None
     text = read_text(file, "LTCA file")
     try:

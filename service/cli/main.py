@@ -4,14 +4,17 @@ Scriptable: every command takes ``--json`` for machine-readable output on stdout
 plots as PNG with ``--plot FILE``, and exits 2 on bad input with a message naming the field.
 """
 
+# Start-up: this module and the command modules it registers import only typer, rich's
+# console and the vocabulary; each command imports the numerical and service stacks it needs
+# in its body, so `hypodyn --help` and `hypodyn --version` return at once
+# (tests/test_architecture.py checks which stacks importing this module loads).
+
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
-from rich.table import Table
 
 from service.cli import server as server_cli
 from service.cli import worker as worker_cli
@@ -27,12 +30,29 @@ from service.cli.demo import run_demo
 from service.cli.durability import durability
 from service.cli.ltca import ltca_app
 from service.cli.nltv import nltv
-from service.reports import frequency_table_csv, mesh_rows, modes_payload
-from solver.linear import campbell, frequency_response, modes
-from solver.model import build_model
 from solver.vocabulary import MeshModel, StiffnessDefinition, UnloadedTe
 
 app = typer.Typer(help=__doc__, no_args_is_help=True, add_completion=False)
+
+
+def _version(show: bool) -> None:
+    if show:
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            typer.echo(f"hypodyn {version('hypodyn')}")
+        except PackageNotFoundError:
+            typer.echo("hypodyn (not installed)")
+        raise typer.Exit()
+
+
+@app.callback()
+def _options(
+    show_version: Annotated[bool, typer.Option(
+        "--version", callback=_version, is_eager=True, help="print the version and exit")] = False,
+) -> None:
+    """Multi-point mesh synthesis and nonlinear dynamics of hypoid gear pairs."""
+
 app.add_typer(ltca_app, name="ltca")
 app.command("nltv")(nltv)
 app.command("durability")(durability)
@@ -63,6 +83,10 @@ def mesh(
     plot: PlotOpt = None,
 ) -> None:
     """Synthesize mesh parameters; print the time-averaged parameters of each interface."""
+    from rich.table import Table
+
+    from service.reports import mesh_rows
+
     design = load_design(design_file)
     src = mesh_source(
         design, ltca, synthetic, model, torque, unloaded_te, stiffness, allow_constant=False
@@ -137,6 +161,12 @@ def modes_command(
 
     Without --ltca or --synthetic, the design's mesh_constant block is the mesh.
     """
+    from rich.table import Table
+
+    from service.reports import modes_payload
+    from solver.linear import modes
+    from solver.model import build_model
+
     design = load_design(design_file)
     src = mesh_source(design, ltca, synthetic, model, torque)
     result = modes(build_model(design, src.mean))
@@ -188,6 +218,12 @@ def lti(
     Columns: mesh frequency, angular and translational DTE, net mesh force, and each
     interface's dynamic force (amplitudes; SI units).
     """
+    import numpy as np
+
+    from service.reports import frequency_table_csv
+    from solver.linear import frequency_response
+    from solver.model import build_model
+
     if not 0 < fmin < fmax or n < 2:
         fail(f"need 0 < --fmin < --fmax and --n ≥ 2 (got {fmin}, {fmax}, {n})")
     design = load_design(design_file)
@@ -234,6 +270,12 @@ def campbell_command(
     plot: PlotOpt = None,
 ) -> None:
     """Damped gyroscopic natural frequencies against pinion speed (Campbell data)."""
+    import numpy as np
+    from rich.table import Table
+
+    from solver.linear import campbell
+    from solver.model import build_model
+
     if speed_max <= 0 or n < 2:
         fail(f"need --speed-max > 0 and --n ≥ 2 (got {speed_max}, {n})")
     design = load_design(design_file)

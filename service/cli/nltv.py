@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import json as jsonlib
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
-import numpy as np
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
 from service.cli.common import (
     err_console,
@@ -18,19 +16,23 @@ from service.cli.common import (
     print_json,
     save_figure,
 )
-from service.reports import scalar_row
 from solver.errors import SolverInputError
-from solver.mesh_source import nltv_system
-from solver.nltv.history import ToothForceHistory, tooth_force_history
-from solver.nltv.outputs import PointSummary, summarize, time_histories
-from solver.nltv.steady import SteadyState
-from solver.nltv.sweep import SweepResult, sweep
-from solver.nltv.system import NltvOptions, NltvSystem
 from solver.vocabulary import SWEEP_DIRECTIONS, SWEEP_MODES, MeshModel, SweepDirection, SweepMode
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from solver.nltv.history import ToothForceHistory
+    from solver.nltv.outputs import PointSummary
+    from solver.nltv.steady import SteadyState
+    from solver.nltv.sweep import SweepResult
+    from solver.nltv.system import NltvOptions, NltvSystem
 
 
 def parse_sweep(text: str) -> np.ndarray:
     """``START:STOP:N`` (Hz) → N mesh frequencies, linearly spaced, ascending."""
+    import numpy as np
+
     try:
         start_s, stop_s, n_s = text.split(":")
         start, stop, n = float(start_s), float(stop_s), int(n_s)
@@ -55,6 +57,9 @@ def _interface_columns(system: NltvSystem, summary: PointSummary) -> dict[str, f
 def summary_rows(
     system: NltvSystem, result: SweepResult
 ) -> tuple[list[dict[str, Any]], dict[str, list[PointSummary]]]:
+    from service.reports import scalar_row
+    from solver.nltv.outputs import summarize
+
     rows, summaries = [], {}
     for direction, points in result.sweeps.items():
         summaries[direction] = [summarize(system, s) for s in points]
@@ -96,8 +101,11 @@ UNITS = {
 def write_parquet(system: NltvSystem, result: SweepResult, path: Path) -> Path:
     """Time histories of every point (one row per recorded step) to ``path``, and each point's
     per-tooth force history to ``<stem>.tooth.parquet``; units in the schema metadata."""
+    import numpy as np
     import pyarrow as pa
     import pyarrow.parquet as pq
+
+    from solver.nltv.outputs import time_histories
 
     hist_tables, tooth_tables = [], []
     for direction, points in result.sweeps.items():
@@ -145,6 +153,8 @@ def write_parquet(system: NltvSystem, result: SweepResult, path: Path) -> Path:
 
 
 def _tooth(system: NltvSystem, steady: SteadyState) -> ToothForceHistory | None:
+    from solver.nltv.history import tooth_force_history
+
     if system.kind != "multi":
         return None
     try:
@@ -161,6 +171,10 @@ def _run_sweep(
     options: NltvOptions,
     workers: int | None,
 ) -> SweepResult:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from solver.nltv.sweep import sweep
+
     total = freqs.size * (2 if mode == "continuation" and direction == "both" else 1)
     with Progress(
         "[progress.description]{task.description}",
@@ -222,6 +236,11 @@ def nltv(
 
     Without --ltca or --synthetic, the design's constant mesh with its TE amplitude is used.
     """
+    import numpy as np
+
+    from solver.mesh_source import nltv_system
+    from solver.nltv.system import NltvOptions
+
     if mode not in SWEEP_MODES or direction not in SWEEP_DIRECTIONS:
         fail("--mode must be independent|continuation and --direction up|down|both")
     if out is not None and out.suffix.lower() not in (".csv", ".parquet"):

@@ -16,10 +16,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
-from rich.table import Table
 
 from service.cli.common import console, err_console, fail, print_json, read_text
-from service.settings import Settings
 
 if TYPE_CHECKING:  # the client (httpx) is imported by the commands that use it
     from service.client import HypodynClient
@@ -63,6 +61,7 @@ def serve(
     from service.api.app import create_app
     from service.db.migrations import upgrade_database
     from service.runtime import RuntimeUnavailable, load_runtime
+    from service.settings import Settings
 
     settings = Settings()
     try:
@@ -90,6 +89,7 @@ def create_project(name: Annotated[str, typer.Argument(help="unique project name
     from service import auth
     from service.db.migrations import upgrade_database
     from service.db.session import write_session
+    from service.settings import Settings
 
     settings = Settings()
     upgrade_database(settings)
@@ -113,6 +113,7 @@ def create_token(
     from service import auth
     from service.db.migrations import upgrade_database
     from service.db.session import write_session
+    from service.settings import Settings
 
     settings = Settings()
     upgrade_database(settings)
@@ -199,6 +200,8 @@ def submit(
 def status(study_id: Annotated[str, typer.Argument(help="study id")], server: ServerOpt,
            token: TokenOpt, json: JsonOpt = False) -> None:
     """A study's state and the count of its runs in each state."""
+    from rich.table import Table
+
     with _client(server, token) as client:
         study = client.study(study_id)
     if json:
@@ -232,6 +235,8 @@ def results(
     json: JsonOpt = False,
 ) -> None:
     """The study's results table (every run's points), optionally filtered."""
+    from rich.table import Table
+
     if out is not None and out.suffix.lower() not in (".csv", ".parquet"):
         fail(f"--out must end in .csv or .parquet, not {out.suffix!r}")
     filters = filter or []
@@ -302,6 +307,8 @@ def durability_remote(
     """Durability on the server: queue an analysis of a finished study (or run), wait for the
     worker, print the worst tooth per Miner variant, member, flank and mode, write the damage
     table. The local `hypodyn durability FILE` reads a per-tooth Parquet file instead."""
+    from rich.table import Table
+
     if out is not None and out.suffix.lower() not in (".csv", ".parquet"):
         fail(f"--out must end in .csv or .parquet, not {out.suffix!r}")
     body = _request_file(request) if request is not None else {}

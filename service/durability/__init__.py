@@ -1,9 +1,10 @@
 """Durability analyses of finished runs and studies, on the service side.
 
-Package map:
+Package map (import from the modules; this package imports none of them):
 
+* ``defaults``: the defaults the command line and the API share (block duration, life);
 * ``request``: the validated request (duty cycle, material, stress factors, required life,
-  wear, Miner variants) and its defaults;
+  wear, Miner variants) and its errors;
 * ``targets``: what an analysis reads — the target runs and their simulated points with stored
   tooth histories, the matching of duty points, submission of an analysis;
 * ``report``: plain-data views of a solver :class:`~solver.durability.DurabilityStudy` (the
@@ -15,10 +16,3 @@ The computation itself runs on a worker (``worker.durability_compute``); the lif
 analysis (queued → running → succeeded | failed | failed_resource) is
 :mod:`service.lifecycle`.
 """
-
-from __future__ import annotations
-
-from service.durability.request import DurabilityConflict, DurabilityInputError, DurabilityRequest
-from service.durability.targets import submit_durability
-
-__all__ = ["DurabilityConflict", "DurabilityInputError", "DurabilityRequest", "submit_durability"]

@@ -17,6 +17,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from service.durability.defaults import DEFAULT_BLOCK_S, DEFAULT_REQUIRED_LIFE_H
 from solver.design import Design
 from solver.durability import (
     MaterialData,
@@ -26,15 +27,6 @@ from solver.durability import (
 )
 from solver.errors import SolverInputError
 from solver.vocabulary import FAILURE_MODES, Flank, Member, MinerVariant, ResidueMode
-
-#: Default block duration of the default duty cycle, s (1 h).
-DEFAULT_BLOCK_S = 3600.0
-
-
-#: Default required life for the safety factors, h: the vehicle design life of durability.md §4
-#: (gearcalc manual §12.19, "≈ 3000 h").
-DEFAULT_REQUIRED_LIFE_H = 3000.0
-
 
 #: Relative speed mismatch within which a duty point's speed matches a simulated point.
 SPEED_TOLERANCE = 0.01

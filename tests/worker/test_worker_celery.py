@@ -31,7 +31,8 @@ from worker_helpers import (
 
 from service.db import models
 from service.db.session import session_factory, write_session
-from service.durability import DurabilityRequest, submit_durability
+from service.durability.request import DurabilityRequest
+from service.durability.targets import submit_durability
 from service.outbox import dispatch_pending
 from service.settings import Settings
 from worker.celery_app import celery_config, make_celery, time_limits

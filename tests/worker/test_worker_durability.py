@@ -16,7 +16,8 @@ from worker_helpers import Submit, count, torque_study_spec, wait_for_study
 
 from service.db import models
 from service.db.session import session_factory, write_session
-from service.durability import DurabilityRequest, submit_durability
+from service.durability.request import DurabilityRequest
+from service.durability.targets import submit_durability
 from service.lifecycle import TERMINAL_ANALYSIS_STATES, lock_analysis, utcnow
 from service.settings import Settings
 from worker.durability import execute_durability

@@ -27,13 +27,13 @@ from service.db.models import (
     Run,
     Study,
 )
-from service.durability import (
+from service.durability.request import (
     DurabilityConflict,
     DurabilityInputError,
     DurabilityRequest,
-    submit_durability,
 )
 from service.durability.results import damage_series, damage_table, stored_dynamic_factor_map
+from service.durability.targets import submit_durability
 from service.export import MEDIA_TYPES, ExportFormat, encode
 from service.lifecycle import AnalysisState
 from service.outbox import dispatch_pending
