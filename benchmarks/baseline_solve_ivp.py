@@ -2,7 +2,7 @@
 
 This is the reference against which ``benchmarks/nltv_sweep.py`` measures the compiled
 fixed-step RK4 + shooting solver of :mod:`solver.nltv`. It integrates the same equations as
-:func:`solver.nltv.kernel._rhs` (physics.md §3.4),
+:func:`solver.nltv.kernel._rhs` (docs/formulation.md §3.4),
 
     M q̈ = Q_ext − K q − (C + Ω_p G₁) q̇ − Σ_j F_j h̃_j(φ)
     F_j = k_j(φ) f(x_j) + c_j(φ) ẋ_j 𝟙[contact],   x_j = h̃_jᵀq − e_j(φ),

@@ -3,7 +3,7 @@
 Work is written as :class:`~service.db.models.OutboxMessage` rows in the same transaction as
 the jobs it concerns (:func:`enqueue`); :func:`dispatch_pending` sends them *after* that
 commit, so a message never names a row that was rolled back and a committed job always has
-its message (docs/reliability.md, "transactional outbox"). A row is sent once; rows nobody
+its message (docs/reliability.md §2.1). A row is sent once; rows nobody
 could send (no transport, broker down) are sent by the next reaper pass.
 
 Sending goes through a :class:`Transport` that the process *registers*: the embedded pool

@@ -224,7 +224,7 @@ DampingModel = Literal["element", "modal"]
 
 
 class Damping(_Model):
-    """Viscous damping construction (physics.md §3.1).
+    """Viscous damping construction (docs/formulation.md §3.1).
 
     ``element``: c = 2ζ√(k m) per support (matrix form for a full 6×6), 2ζ√(k I_eq) per shaft,
     and mesh damping 2ζ_m√(k̄_m m_e), split over tooth pairs in proportion to their stiffness and

@@ -1,4 +1,4 @@
-"""Frames, directional vectors and rotation radii (physics.md §1, §3.2).
+"""Frames, directional vectors and rotation radii (docs/formulation.md §1, §3.2).
 
 A body frame S_l has origin O_l (shape (3,), m) and axes A_l (shape (3, 3), columns X_l, Y_l,
 Z_l in the global frame). A vector v in the global frame is A_lᵀ v in S_l; a point r is

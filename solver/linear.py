@@ -1,5 +1,6 @@
 """Linear time-invariant analyses of the 14-DOF model: modes, Campbell diagram, frequency
-response to transmission-error excitation, and single- vs multi-point comparison (physics.md §4).
+response to transmission-error excitation, and single- vs multi-point comparison
+(docs/formulation.md §4).
 
 All entry functions take a :class:`~solver.model.HypoidModel` built from time-averaged mesh
 parameters and return frozen result objects holding SI arrays. Complex amplitudes X̂ mean
@@ -288,7 +289,7 @@ def _match(model: HypoidModel, prev: _SpeedModes, cur: _SpeedModes) -> IntArray:
 def campbell(
     model: HypoidModel, pinion_speeds: npt.ArrayLike, *, gyroscopic: bool = True
 ) -> CampbellResult:
-    """Damped gyroscopic eigenvalues against pinion speed (physics.md §4, §7.16).
+    """Damped gyroscopic eigenvalues against pinion speed (docs/formulation.md §4.2, §7.16).
 
     Solves the state-space eigenproblem of [[0, I], [−M⁻¹K, −M⁻¹(C + G(Ω_p))]] at each speed,
     with the gear at Ω_g = Ω_p N_p/N_g.
@@ -357,7 +358,7 @@ def _vector(values: npt.ArrayLike, name: str, minimum: float | None = None) -> F
 
 @dataclass(frozen=True, eq=False)
 class FrequencyResponse:
-    """Steady-state harmonic response to TE excitation at n·f_m (physics.md §4).
+    """Steady-state harmonic response to TE excitation at n·f_m (docs/formulation.md §4.3).
 
     Attributes
     ----------
@@ -458,7 +459,7 @@ def frequency_response(
     harmonic: int = 1,
     gyroscopic: bool = True,
 ) -> FrequencyResponse:
-    """Complex receptance response to harmonic TE excitation (physics.md §4).
+    """Complex receptance response to harmonic TE excitation (docs/formulation.md §4.3).
 
     Z(ω) = K − ω²M + iω(C + G(Ω_p)), Q̂ = Z⁻¹ Σ_j h̃_j (k̄_j + iω c̄_j) Ê_j, with ω = 2π n f_m
     and Ω_p = 2π f_m / N_p, solved for all frequencies at once.
@@ -538,7 +539,7 @@ def frequency_response(
 
 @dataclass(frozen=True, eq=False)
 class ContactLossBand:
-    """LTI predictor of contact loss, {f : |L̄·F̂_net(f)| ≥ F̄} (physics.md §5).
+    """LTI predictor of contact loss, {f : |L̄·F̂_net(f)| ≥ F̄} (docs/formulation.md §5.3).
 
     Attributes
     ----------
@@ -598,7 +599,7 @@ def contact_loss_band(freq_response: FrequencyResponse, mean_force: float) -> Co
 
 @dataclass(frozen=True, eq=False)
 class ModelComparison:
-    """Single-point vs multi-point LTI response (physics.md §7.15).
+    """Single-point vs multi-point LTI response (docs/formulation.md §7.15).
 
     Attributes
     ----------
@@ -646,7 +647,7 @@ def compare_models(
     Both models get the same TE amplitude a (``design.operating.transmission_error_amplitude``)
     as one angular TE projected on each interface (``excitation="unit"``). The DTE is compared
     as the gear-referred angular DTE and the force as the net mesh force along the single-point
-    LOA, L_sp·F̂_net (physics.md §4).
+    LOA, L_sp·F̂_net (docs/formulation.md §4.4).
 
     Parameters
     ----------

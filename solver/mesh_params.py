@@ -3,7 +3,7 @@
 A mesh *interface* is one force element between pinion and gear: the whole mesh for the
 single-point model, one engaged tooth pair (a "slot") for the multi-point model. Each has a mesh
 point R, a line of action L (unit, along the force on the gear), directional vectors h_p, h_g
-(physics.md §3.2), a stiffness k along L and translational transmission errors e along L.
+(docs/formulation.md §3.2), a stiffness k along L and translational transmission errors e along L.
 
 Shapes: ``n_roll`` roll angles over one mesh cycle, ``n_if`` interfaces.
 """
@@ -278,7 +278,7 @@ class MeshTable:
         return float(np.mean(np.sum(self.in_contact, axis=1)))
 
     def mean(self) -> MeanMesh:
-        """Time-averaged parameters per interface (physics.md §4 "Averaging").
+        """Time-averaged parameters per interface (docs/formulation.md §4.1).
 
         k̄_j is the cycle mean of k_j (zeros where out of contact). h̄_j, ē_j, L̄_j and R̄_j are
         stiffness-weighted cycle means, so that k̄_j (ē_L,j − ē_0,j) equals the cycle-mean force

@@ -1,23 +1,23 @@
 """The 14-DOF coupled hypoid model: mass, stiffness, damping and gyroscopic matrices, and the
-static equilibrium (physics.md §3).
+static equilibrium (docs/formulation.md §3).
 
 DOF order (index constants below), components in the non-spinning body frames of
-``design.frames`` (physics.md §1)::
+``design.frames`` (docs/formulation.md §1)::
 
     q = [x_p, y_p, z_p, θ_px, θ_py, θ_pz,  x_g, y_g, z_g, θ_gx, θ_gy, θ_gz,  θ_e, θ_L]
 
 Translations in m, rotations in rad. Each mesh interface j (the whole mesh for the single-point
 model, one tooth-pair slot for the multi-point model) contributes through its 14-vector
 h̃_j = [h_p,j; −h_g,j; 0; 0], whose product with q is the approach of the two flanks along the
-line of action (the translational DTE, physics.md §3.3).
+line of action (the translational DTE, docs/formulation.md §3.3).
 
-Modelling choices (physics.md §8 asks for them to be recorded)
-------------------------------------------------------------------
+Modelling choices (docs/formulation.md §8; docs/modelling-choices.md)
+---------------------------------------------------------------------
 * O_l is the centre of mass and the body axes are principal: M is diagonal.
 * The engine and the load each have one rotation; the shafts are torsional springs on
   θ_e − θ_pz and θ_gz − θ_L; there is no spring to ground, so the drivetrain has one rigid mode.
 * The static solution pins θ_L = 0 and takes T_L as the reaction there, which is the mean-torque
-  balance T_L = Σ_j F̄_j λ̄_gz,j (physics.md §3.4) and keeps multi-point data solvable.
+  balance T_L = Σ_j F̄_j λ̄_gz,j (docs/formulation.md §3.4) and keeps multi-point data solvable.
 * Damping: see :func:`build_model` (element and modal constructions).
 """
 
@@ -165,7 +165,7 @@ class HypoidModel:
         """Gyroscopic matrix G(Ω_p), shape (14, 14), N·m·s/rad; skew-symmetric.
 
         Block I_lz Ω_l [[0, 1], [−1, 0]] on (θ_lx, θ_ly) for the pinion (Ω_p) and the gear
-        (Ω_g = Ω_p N_p/N_g), both spinning about their +Z_l axes (physics.md §3.1).
+        (Ω_g = Ω_p N_p/N_g), both spinning about their +Z_l axes (docs/formulation.md §3.1).
 
         Parameters
         ----------
@@ -331,17 +331,17 @@ def build_model(design: Design, mesh: MeanMesh) -> HypoidModel:
 
     Damping follows ``design.damping.model``:
 
-    * ``"element"`` (physics.md §3.1 b):
+    * ``"element"`` (docs/formulation.md §3.1 b):
       supports C_b = 2ζ_s M_b^½ sqrtm(M_b^-½ K_b M_b^-½) M_b^½ with M_b = diag(m, m, m, I_x,
       I_y, I_z) of the body (2ζ_s√(k m) per DOF for a diagonal K_b; a full 6×6 K_b is
       handled); shafts c = 2ζ_sh√(k I_eq) with I_eq the series inertia I_e I_pz/(I_e + I_pz)
       (engine shaft) and I_gz I_L/(I_gz + I_L) (load shaft); mesh c_total = 2ζ_m√(k̄_total m_e)
       with m_e = (λ̄_pz²/I_pz + λ̄_gz²/I_gz)⁻¹ from the stiffness-weighted mean λ's, split as
       c̄_j = c_total k̄_j/k̄_total, so that Σ c̄_j = c_total and n identical pairs equal the
-      single-point mesh (physics.md §7.15).
-    * ``"modal"`` (physics.md §3.1 a): C = M Φ diag(2 ζ ω_r) Φᵀ M from the undamped modes of
-      (K_structure + K_mesh, M), ζ = ``design.damping.modal``, zero for the rigid mode. This C
-      holds the mesh damping too, so ``C_mesh`` and ``mesh_damping`` are zero: in the NLTV
+      single-point mesh (docs/formulation.md §7.15).
+    * ``"modal"`` (docs/formulation.md §3.1 a): C = M Φ diag(2 ζ ω_r) Φᵀ M from the undamped
+      modes of (K_structure + K_mesh, M), ζ = ``design.damping.modal``, zero for the rigid mode.
+      This C holds the mesh damping too, so ``C_mesh`` and ``mesh_damping`` are zero: in the NLTV
       analysis it then stays active during tooth separation.
 
     Parameters
@@ -399,7 +399,7 @@ def build_model(design: Design, mesh: MeanMesh) -> HypoidModel:
 
 
 def external_load(pinion_torque: float, load_torque: float) -> FloatArray:
-    """Q_ext = [0₆; 0₆; T_e; −T_L], shape (14,), N·m (physics.md §3.4).
+    """Q_ext = [0₆; 0₆; T_e; −T_L], shape (14,), N·m (docs/formulation.md §3.4).
 
     Parameters
     ----------
@@ -476,7 +476,7 @@ def _bearing_reaction(
 
 
 def static_equilibrium(model: HypoidModel, pinion_torque: float | None = None) -> StaticSolution:
-    """Static equilibrium K q_s = Q_ext + Σ_j k̄_j ē_j h̃_j (physics.md §3.4).
+    """Static equilibrium K q_s = Q_ext + Σ_j k̄_j ē_j h̃_j (docs/formulation.md §3.4).
 
     The rigid drivetrain mode is removed by pinning θ_L = 0; the remaining 13 equations are
     solved, and the load torque is the reaction at θ_L, T_L = Σ_j F_j λ̄_gz,j, which is the

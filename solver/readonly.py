@@ -1,5 +1,5 @@
 """Read-only arrays for frozen result and input objects: a routine that receives one cannot
-change its caller's state (style.md §6.2)."""
+change its caller's state."""
 
 from __future__ import annotations
 

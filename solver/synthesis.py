@@ -1,14 +1,14 @@
 """Mesh synthesis: LTCA contact cells → single-point and multi-point mesh parameters.
 
-Implements physics.md §2.1–2.3 (seed paper eqs. 1–5): for each roll angle and each interface
-(the whole mesh, or one tooth pair) the force F = Σ f_i n_i, line of action L = F/|F|, moment
-M = Σ r_i × f_i n_i, a mesh point R (a single force drops one couple of the wrench: which one
-is the closure), the directional vectors h_p, h_g, the translational TEs e = λ_gz Δθ_g, and the
-mesh stiffness.
+Implements docs/formulation.md §2.1–2.3 (seed paper eqs. 1–5): for each roll angle and each
+interface (the whole mesh, or one tooth pair) the force F = Σ f_i n_i, line of action
+L = F/|F|, moment M = Σ r_i × f_i n_i, a mesh point R (a single force drops one couple of the
+wrench: which one is the closure), the directional vectors h_p, h_g, the translational TEs
+e = λ_gz Δθ_g, and the mesh stiffness.
 
 Modelling choices that change numbers are explicit options of :class:`SynthesisOptions`
-(physics.md §8): per-pair or common unloaded TE, secant or incremental stiffness, the closure,
-and the grazing-contact threshold.
+(docs/formulation.md §8, docs/modelling-choices.md): per-pair or common unloaded TE, secant or
+incremental stiffness, the closure, and the grazing-contact threshold.
 
 References
 ----------

@@ -84,6 +84,12 @@ POINT_STATUSES: tuple[PointStatus, ...] = get_args(PointStatus)
 Regime = Literal["no_impact", "single_sided", "double_sided"]
 REGIMES: tuple[Regime, ...] = get_args(Regime)
 
+# --- results ------------------------------------------------------------------------------
+
+#: File formats of exported result tables.
+ExportFormat = Literal["parquet", "csv"]
+EXPORT_FORMATS: tuple[ExportFormat, ...] = get_args(ExportFormat)
+
 # --- durability -----------------------------------------------------------------------------
 
 #: Miner rule below the S-N knee: original (no damage), elementary (slope continues),

@@ -2,7 +2,8 @@
 
 Start a worker with ``celery -A worker.celery_app worker -Q sweeps`` (or ``hypodyn worker``),
 one pool per queue in production: ``mesh`` for short work, ``sweeps`` for sweep chunks.
-Every setting below answers an item of docs/reliability.md; the reasons are next to them.
+Every setting below answers an item of docs/reliability.md (its checklist §4 and baseline §6);
+the reasons are next to them, and a bare ``§n`` in this module is a section of that document.
 
 This module also holds the Celery side of the outbox: :class:`CeleryTransport` sends outbox
 rows to the broker; a worker registers it when it starts, and ``hypodyn serve`` in distributed

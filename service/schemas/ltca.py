@@ -87,7 +87,7 @@ class MeshPerRoll(OutputModel):
 
 
 class MeshParametersRead(OutputModel):
-    """Mesh parameters synthesized from a dataset's load case (physics.md §2.1–2.3)."""
+    """Mesh parameters synthesized from a dataset's load case (docs/formulation.md §2.1–2.3)."""
 
     dataset_id: uuid.UUID
     model: MeshModel = Field(description="single-point or multi-point mesh")

@@ -14,11 +14,11 @@ Counting is done with the ``rainflow`` package (MIT, exact: no quantisation into
     (the half cycles come in equal pairs). This is the right count for a block that repeats
     to failure. ``fatpack.find_rainflow_ranges`` "closes the residue" by counting it
     concatenated with itself; that agrees with ``"periodic"`` when the first and last samples
-    are reversals of the repeated history (durability.md test T2), not always otherwise
-    (fatpack keeps them as reversals at the joint).
+    are reversals of the repeated history (test vector T2, docs/durability.md §10), not always
+    otherwise (fatpack keeps them as reversals at the joint).
 
 Per-tooth histories are pulse trains: one engagement (mesh pass) per revolution of the tooth's
-gear, zero force between passes (durability.md §1.3). A pass that starts and ends at zero force,
+gear, zero force between passes (docs/durability.md §2). A pass that starts and ends at zero force,
 its minimum, closes on itself: counting a train of passes gives the union of the passes' own
 counts, the two conventions agree, and each pass gives exactly one cycle with valley 0 and
 range = the pass's peak force, plus the sub-cycles of its dynamic ripple.
@@ -271,7 +271,7 @@ def count_pass_train(
     -------
     CycleSpectrum
         For passes that start and end at their minimum, zero: exactly one cycle per pass with
-        range = the pass's peak, plus its ripple sub-cycles (durability.md §1.3, test T3).
+        range = the pass's peak, plus its ripple sub-cycles (docs/durability.md §2, test vector T3).
 
     Raises
     ------

@@ -1,4 +1,5 @@
-"""Palmgren–Miner damage, life, spectrum safety factors and equivalent torque (durability.md §1.6).
+"""Palmgren–Miner damage, life, spectrum safety factors and equivalent torque
+(docs/durability.md §6).
 
 * Damage of a stress spectrum per block: D = Σ_i n_i / N(σ_i), σ_i the cycle's stress range
   and N the S-N curve (:class:`~solver.durability.sn.SNCurve`, with its Miner variant).
@@ -11,7 +12,7 @@
 * Equivalent torque: T_eq = (Σ n_i |T_i|^p / Σ n_i)^(1/p) with n_i the pinion revolutions at
   point i (ISO 6336-6 Annex A style). The exponent is that of the S-N curve in torque terms:
   p = k1 for bending (σ_F ∝ T) and p = k1/2 for pitting (σ_H ∝ √T); that exponent choice is
-  derived here, not read from the Annex table (unverified, durability.md §1.5).
+  derived here, not read from the Annex table (unverified, docs/durability.md §6).
 
 Examples
 --------

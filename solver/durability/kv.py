@@ -1,4 +1,4 @@
-"""Dynamic-factor maps from per-tooth force histories (durability.md §1.7).
+"""Dynamic-factor maps from per-tooth force histories (docs/durability.md §7).
 
 K_v,tooth(n, T) = max_t F_tooth(t) / max_t F_tooth^qs(t): the peak simulated (dynamic) force on
 one tooth pair over its engagement over the peak of its quasi-static (LTCA) share, both at the

@@ -3,7 +3,7 @@
 A curve is two Basquin lines through the knee (N_D, σ_D), with σ^k N = const on each:
 
 * N(σ) = N_D (σ_D/σ)^k1 for σ > σ_D (the sloping part, "finite life");
-* N(σ) = N_D (σ_D/σ)^k2 for 0 < σ ≤ σ_D, with the Miner variant fixing k2 (durability.md §1.6):
+* N(σ) = N_D (σ_D/σ)^k2 for 0 < σ ≤ σ_D, with the Miner variant fixing k2 (docs/durability.md §5):
   ``"original"`` k2 = ∞ (no damage below the knee), ``"elementary"`` k2 = k1, ``"haibach"``
   k2 = 2 k1 − 1, or an explicit ``slope_below_knee``.
 
@@ -13,7 +13,7 @@ sub-cycles at R > 0 are also rated by their range, without a mean-stress correct
 approximation; they are small).
 
 Default material, :func:`iso_case_carburized` (case-carburized steel, ISO 6336 "Eh", quality
-MQ). Which numbers are checked and which are not (durability.md §1.5, §7):
+MQ). Which numbers are checked and which are not (docs/durability.md §5, §10):
 
 ========================  ======================  ==============================================
 value                     default                 status
@@ -31,7 +31,7 @@ bending static cycles     1e3                     same table, **unverified**
 bending knee σ_FE         1000 MPa                σ_Flim = 500 MPa × Y_ST = 2 (ISO 6336-5/-3),
                                                   both **unverified**; applies to a root stress
                                                   that includes Y_F·Y_S (stress.py)
-below the knee            Haibach, k2 = 2k1 − 1   durability.md §1.6 (pyLife ``miner_haibach``)
+below the knee            Haibach, k2 = 2k1 − 1   Haibach's rule (pyLife ``miner_haibach``)
 critical damage D_crit    1.0                     Miner; 0.5 with Haibach has been reported for
                                                   carburized gears (AGMA 2000FTM10)
 ========================  ======================  ==============================================
@@ -68,7 +68,7 @@ ISO_PITTING_STATIC_CYCLES = 1e5
 ISO_PITTING_KNEE_CYCLES = 5e7
 ISO_PITTING_STATIC_FACTOR = 1.6
 #: ISO 6336-3 bending life factor of case-carburized steel: Y_NT = 2.5 at N ≤ 1e3, 1.0 at 3e6
-#: (unverified: from memory of the table, durability.md §1.5).
+#: (unverified: from memory of the table, docs/durability.md §5).
 ISO_BENDING_STATIC_CYCLES = 1e3
 ISO_BENDING_KNEE_CYCLES = 3e6
 ISO_BENDING_STATIC_FACTOR = 2.5

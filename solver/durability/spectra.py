@@ -2,14 +2,14 @@
 
 A duty cycle (a *block*, repeated to failure) is a list of operating points, each with a pinion
 torque T_i (N·m, signed: drive > 0, coast < 0), a pinion speed n_i (rpm), a duration t_i (s) and
-the per-tooth force over one mesh pass at that point. Per-tooth cycles (durability.md §1.1):
+the per-tooth force over one mesh pass at that point. Per-tooth cycles (docs/durability.md §3):
 
 * a pinion tooth makes one mesh pass per pinion revolution, n_i t_i / 60 passes at point i;
 * a ring-gear tooth one per gear revolution, n_i t_i / (60 u), u = z_g / z_p: 1/u as many.
 
 Each pass's cycles are counted once (:func:`~solver.durability.cycles.count_cycles`) and scaled
 by the passes. Because a pass starts and ends at zero force, this equals counting the whole
-train of passes (durability.md §1.3), and there are no cycles across points.
+train of passes (docs/durability.md §2), and there are no cycles across points.
 
 Distinct tooth histories. In a period-m steady state physical pair P and P + m see the same
 force history, so a point holds m distinct pass histories, one per class c = P mod m (in pair
@@ -380,7 +380,7 @@ def load_distribution(
     *,
     ratio: float,
 ) -> LoadDistribution:
-    """LDD and LRD of a torque–speed history (durability.md §1.2, test T4).
+    """LDD and LRD of a torque–speed history (docs/durability.md §3, test vector T4).
 
     Parameters
     ----------

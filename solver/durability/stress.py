@@ -1,4 +1,4 @@
-"""Root and contact stress from the per-tooth normal force (durability.md §1.4).
+"""Root and contact stress from the per-tooth normal force (docs/durability.md §4).
 
 Both stresses come from one reference calculation per tooth position, through factors:
 
@@ -130,7 +130,7 @@ def effective_modulus(
 def hertz_line_contact(
     load_per_length: float, relative_radius: float, modulus: float
 ) -> HertzContact:
-    """Half-width and pressures of a Hertz line contact (durability.md §1.4, test T5).
+    """Half-width and pressures of a Hertz line contact (docs/durability.md §4, test vector T5).
 
     Parameters
     ----------

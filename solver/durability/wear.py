@@ -1,4 +1,4 @@
-"""Archard wear depth per tooth and mesh pass (durability.md §2).
+"""Archard wear depth per tooth and mesh pass (docs/durability.md §8).
 
 Archard's law in local form, dh = k_d p ds (k_d = k/H the dimensional wear coefficient, m²/N,
 a calibrated input; 1e-16 … 1e-18 m²/N is the usual range for lubricated steel gears, the
@@ -9,7 +9,7 @@ other flank for the time 2a / v_r,i, so the wear per pass is
     h_i = k_d · p_mean · 2a · |v_s| / v_r,i = k_d · w · |v_s| / v_r,i,
 
 with w = F / L the load per unit contact-line length (p_mean 2a = w): independent of the
-curvature (durability.md test T13).
+curvature (test vector T13, docs/durability.md §10).
 
 Kinematics at the mean point P of the flank (the built-in LTCA's
 :func:`~solver.ltca.builtin.ltca_geometry`, design frames): with both members turning positively

@@ -3,12 +3,12 @@
 For users without a commercial LTCA program, :func:`generate_ltca` builds an :class:`LtcaData`
 (the in-memory contract of :mod:`solver.ltca.data`) from ``design.geometry``, ``design.frames``,
 ``design.ease_off``, ``design.material`` and ``design.teeth``. The model is a virtual helical gear
-in the plane of action at the mean point P (physics.md §2.5, extended):
+in the plane of action at the mean point P (docs/formulation.md §2.5, extended):
 
 1. P lies on the gear mean pitch circle and at ``pinion_mean_pitch_radius`` from the pinion axis;
    the remaining freedom is closed by a rule (``mean_point``): the nominal normal is conjugate at
-   P (default; reproduces the reference construction of physics.md §6.2) or the pitch surfaces
-   are tangent at P.
+   P (default; reproduces the reference construction of docs/formulation.md §6.2) or the pitch
+   surfaces are tangent at P.
 2. The nominal normal is n₀ = ±cos αₙ (cos β t_g + sin β g) + sin αₙ m̂ (drive +, coast −;
    the sign of the m̂ term is ``pressure_component``); each cell normal is n₀ made exactly
    conjugate, n = normalize(n₀ − (n₀·ŵ) ŵ), so that λ_gz/λ_pz = N_g/N_p per cell to round-off.
@@ -138,7 +138,7 @@ TOOL_VERSION = "1"
 
 @dataclass(frozen=True)
 class LoadCaseSummary:
-    """Single-point diagnostics of one built-in LTCA load case (physics.md §2.1).
+    """Single-point diagnostics of one built-in LTCA load case (docs/formulation.md §2.1).
 
     Attributes
     ----------

@@ -510,14 +510,14 @@ def ltca_geometry(
     mean_point : {"conjugate", "tangent"}
         Rule closing the mean point P on the curve {on the gear mean pitch circle, at r_pm from
         the pinion axis}: ``"conjugate"`` takes the point where the flank's nominal normal n₀
-        satisfies the law of gearing, n₀ · w = 0 (the construction of physics.md §6.2; of the
-        conjugate points on the tooth side, the one nearest to pitch-surface tangency), so drive
-        and coast may have different mean points; ``"tangent"`` takes the point where the pitch
-        surfaces are tangent, m̂ ⊥ Z_p × ρ̂ (of those, the one nearest the pinion frame origin),
-        the same for both flanks.
+        satisfies the law of gearing, n₀ · w = 0 (the construction of docs/formulation.md §6.2;
+        of the conjugate points on the tooth side, the one nearest to pitch-surface tangency), so
+        drive and coast may have different mean points; ``"tangent"`` takes the point where the
+        pitch surfaces are tangent, m̂ ⊥ Z_p × ρ̂ (of those, the one nearest the pinion frame
+        origin), the same for both flanks.
     pressure_component : {"toward_pinion", "toward_gear"}
         Sign of the sin αₙ m̂ term of the force on the gear. ``"toward_pinion"`` (+m̂) is the
-        reference construction of physics.md §6.2 and reproduces its line of action;
+        reference construction of docs/formulation.md §6.2 and reproduces its line of action;
         ``"toward_gear"`` (−m̂) is the separating force of a compressive flank contact (see
         docs/builtin-ltca.md, "Sign of the pressure component").
 

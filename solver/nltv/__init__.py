@@ -1,4 +1,4 @@
-"""Nonlinear time-varying (NLTV) dynamics of the 14-DOF hypoid model (physics.md §3.3–§5).
+"""Nonlinear time-varying (NLTV) dynamics of the 14-DOF hypoid model (docs/formulation.md §3.3–§5).
 
 Package map, from the inner loop out:
 

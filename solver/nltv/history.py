@@ -8,7 +8,7 @@ during cycle m, and moves from the entering slot (largest label) to the leaving 
 label) through its engagement. Its history is the
 slot forces stitched along that path: F_P(t_i) = F_{s(P − m_i)}(t_i), zero while no slot holds it.
 
-This is what fatigue and wear studies consume (durability.md): the raw F_P(t) and its dynamic
+This is what fatigue and wear studies consume (docs/durability.md): the raw F_P(t) and its dynamic
 increment over the quasi-static LTCA share at the same roll angle.
 """
 

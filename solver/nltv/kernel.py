@@ -1,4 +1,4 @@
-"""Compiled time integration of the 14-DOF NLTV equations (physics.md §3.4).
+"""Compiled time integration of the 14-DOF NLTV equations (docs/formulation.md §3.4).
 
 Fixed-step classical RK4 with a step that divides the mesh cycle, so every frequency point
 reads the mesh tables at the same roll angles: row 2i is the start of step i, row 2i + 1 its

@@ -1,4 +1,4 @@
-"""Per-operating-point outputs of an NLTV steady state (physics.md §3.3, §5 "Outputs").
+"""Per-operating-point outputs of an NLTV steady state (docs/formulation.md §3.3, §5.4).
 
 Everything is computed over the recorded samples of a :class:`~solver.nltv.steady.SteadyState`:
 an integer number of mesh cycles (a multiple of the period for a period-n response), sampled at
@@ -14,7 +14,7 @@ Definitions (t_i the samples, φ_i their roll angles, j the interfaces, B the ba
 * net mesh force F_net(t) = Σ_j F_j(t) L_j(φ) (3-vector, global frame) and its scalar
   F(t) = L̄ · F_net(t) along the stiffness-weighted mean line of action L̄ of the model (the
   same L̄ as :attr:`solver.linear.FrequencyResponse.net_force_loa`);
-* the dynamic mesh force F(t) − F̄ (physics.md §5), F̄ the record mean;
+* the dynamic mesh force F(t) − F̄ (docs/formulation.md §5.4), F̄ the record mean;
 * contact state of an interface inside its contact window (k_j(φ) > 0): drive (x_j > 0), gap
   (−B ≤ x_j ≤ 0), back (x_j < −B), the thresholds of the contact law
   (:mod:`solver.nltv.contact`) that the compiled kernel integrates.
@@ -47,7 +47,7 @@ IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
 Regime = Literal["no_impact", "single_sided", "double_sided"]
-#: The contact regimes of physics.md §3.3, from the mildest.
+#: The contact regimes of docs/formulation.md §3.3, from the mildest.
 REGIMES: tuple[Regime, ...] = ("no_impact", "single_sided", "double_sided")
 
 
@@ -128,7 +128,7 @@ class TimeHistories:
 
 @dataclass(frozen=True, eq=False)
 class PointSummary:
-    """Scalar and per-interface outputs of one operating point (physics.md §5 "Outputs").
+    """Scalar and per-interface outputs of one operating point (docs/formulation.md §5.4).
 
     Statistics are over the whole recording (``recorded_cycles`` mesh cycles). "rms" of a signal
     is the RMS of its fluctuation (mean removed) unless said otherwise. n_if interfaces, n_h =
@@ -195,10 +195,10 @@ class PointSummary:
         L̄_j the interface's mean line of action (``model.mesh.line_of_action``); take ``abs``
         for magnitudes. Not unique: the L̄_j are not orthogonal, so these projections neither
         decompose F_net nor add up to it. ``interface_force_*`` and ``interface_increment_*``
-        are the well-defined alternatives (physics.md §5).
+        are the well-defined alternatives (docs/formulation.md §5.5).
     regime : {"no_impact", "single_sided", "double_sided"}
-        physics.md §3.3 for the mesh as a whole: ``"double_sided"`` if any engaged interface
-        reaches back-side contact (x_j < −B), else ``"single_sided"`` if the whole mesh
+        docs/formulation.md §3.3 for the mesh as a whole: ``"double_sided"`` if any engaged
+        interface reaches back-side contact (x_j < −B), else ``"single_sided"`` if the whole mesh
         separates at some sample (``separation_fraction`` > 0), else ``"no_impact"``. For a
         single-point mesh this is the classification of its x(t). A multi-point mesh can lose
         contact on one pair while the others carry the load (at the ends of an engagement,
@@ -536,7 +536,7 @@ def _interface_regimes(
 
 
 def summarize(system: NltvSystem, steady: SteadyState, *, n_harmonics: int = 5) -> PointSummary:
-    """Reduce a steady state to the outputs of physics.md §5 (see :class:`PointSummary`).
+    """Reduce a steady state to the outputs of docs/formulation.md §5.4 (see :class:`PointSummary`).
 
     Parameters
     ----------

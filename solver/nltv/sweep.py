@@ -1,6 +1,6 @@
 """Frequency sweeps of the NLTV response.
 
-Two modes (physics.md §5 "Frequency sweeps and jumps"):
+Two modes (docs/formulation.md §5.3):
 
 * ``independent``: every point starts from the static equilibrium; the points run as one batch
   on a thread pool (the compiled kernels release the GIL).

@@ -29,7 +29,7 @@ FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
 
 #: Coast-side (back) contact reuses the drive-side stiffness, directional vectors and TE:
-#: the only coast model available without coast-flank LTCA data (physics.md §8.4).
+#: the only coast model available without coast-flank LTCA data (docs/formulation.md §8.4).
 COAST_MODEL = "mirrored drive-side parameters"
 
 #: Classical RK4 is stable for |λ dt| < 2.83 on the imaginary axis; we stay below 2.8.
@@ -43,14 +43,16 @@ class NltvOptions:
     Attributes
     ----------
     min_steps_per_cycle : int
-        Fewest RK4 steps per mesh cycle (physics.md §5 asks for ≥ 128; 288 keeps the RMS mesh
-        force within 0.1 % of the halved step on the reference multi-point mesh, where pair
-        entry and exit make the force jump).
+        Fewest RK4 steps per mesh cycle (docs/formulation.md §5.1 asks for ≥ 128; 288 keeps the
+        RMS mesh force within 0.1 % of the halved step on the reference multi-point mesh, where
+        pair entry and exit make the force jump).
     max_phase_per_step : float, rad
         Upper bound on ω_max dt, with ω_max the highest natural frequency of the mean model;
-        the step count per cycle is the smallest power of two meeting both limits.
+        the step count per cycle is the smallest multiple of the system's ``step_multiple``
+        (2 n_roll for a synthesized table, so pair entry and exit fall on step boundaries)
+        meeting both limits (:meth:`NltvSystem.steps_per_cycle`).
     steps_per_cycle : int or None
-        Force a step count (a multiple of 1); ``None`` chooses as above.
+        Force a step count; ``None`` chooses as above.
     tolerance : float
         Poincaré convergence: ‖y(t + nT) − y(t)‖_E < tolerance · ‖y_static‖_E, in the energy
         norm ‖y‖_E² = qᵀ K̄ q + q̇ᵀ M q̇ (blind to the rigid drivetrain rotation).
@@ -70,7 +72,7 @@ class NltvOptions:
         modes to decay; the orbit is then verified by plain integration.
     newton_iterations : int
     gate_damping : bool
-        Mesh damping only in contact (physics.md §3.3); ``False`` keeps it in the gap too.
+        Mesh damping only in contact (docs/formulation.md §3.3); ``False`` keeps it in the gap too.
     """
 
     min_steps_per_cycle: int = 288
