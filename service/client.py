@@ -26,10 +26,9 @@ from typing import Any, Literal
 
 import httpx
 
-#: Study states after which nothing changes any more.
-TERMINAL_STUDY_STATES = frozenset({"completed", "failed", "cancelled"})
-#: Durability-analysis states after which nothing changes any more.
-TERMINAL_DURABILITY_STATES = frozenset({"succeeded", "failed"})
+from service.lifecycle import TERMINAL_ANALYSIS_STATES, TERMINAL_STUDY_STATES
+from solver.vocabulary import ExportFormat, LtcaFileFormat, MeshModel
+
 #: Items fetched per request when a method collects every page.
 PAGE_SIZE = 1000
 
@@ -134,7 +133,7 @@ class HypodynClient:
         return self._all("/designs")
 
     def upload_ltca(self, design_id: str, data: str | bytes | Path, *,
-                    fmt: Literal["csv", "json"] | None = None, source_tool: str | None = None,
+                    fmt: LtcaFileFormat | None = None, source_tool: str | None = None,
                     source_version: str | None = None, notes: str | None = None
                     ) -> dict[str, Any]:
         """Upload an LTCA file (neutral format) for a design; ``fmt`` defaults to the file's
@@ -158,7 +157,7 @@ class HypodynClient:
         result: dict[str, Any] = self._json("GET", f"/ltca/{dataset_id}")
         return result
 
-    def mesh(self, dataset_id: str, *, model: Literal["single", "multi"] = "multi",
+    def mesh(self, dataset_id: str, *, model: MeshModel = "multi",
              torque: float | None = None) -> dict[str, Any]:
         """Mesh parameters synthesized from a dataset (torque in N·m)."""
         params: dict[str, Any] = {"model": model}
@@ -239,7 +238,7 @@ class HypodynClient:
         return result
 
     def export(self, study_id: str, path: Path | None = None,
-               fmt: Literal["parquet", "csv"] | None = None) -> bytes:
+               fmt: ExportFormat | None = None) -> bytes:
         """The bulk export of a study's points (Parquet or CSV; default from ``path``'s
         suffix, else Parquet); written to ``path`` when given."""
         fmt = fmt or ("csv" if path is not None and path.suffix.lower() == ".csv"
@@ -293,7 +292,7 @@ class HypodynClient:
         deadline = time.monotonic() + timeout
         while True:
             analysis = self.durability_analysis(analysis_id)
-            if analysis["state"] in TERMINAL_DURABILITY_STATES:
+            if analysis["state"] in TERMINAL_ANALYSIS_STATES:
                 return analysis
             if time.monotonic() >= deadline:
                 raise TimeoutError(f"durability analysis {analysis_id} still "
@@ -320,7 +319,7 @@ class HypodynClient:
         return result
 
     def export_durability(self, analysis_id: str, path: Path | None = None,
-                          fmt: Literal["parquet", "csv"] | None = None) -> bytes:
+                          fmt: ExportFormat | None = None) -> bytes:
         """The damage table with units and provenance (Parquet schema metadata, or ``#``
         lines above the CSV header); format from ``path``'s suffix, else Parquet."""
         fmt = fmt or ("csv" if path is not None and path.suffix.lower() == ".csv"

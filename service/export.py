@@ -17,7 +17,7 @@ import json
 from collections.abc import Iterable, Mapping
 from datetime import UTC, datetime
 from importlib import metadata
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -31,8 +31,8 @@ from service.schemas.results import (
     POINT_TEXT_COLUMNS,
     TOOTH_HISTORY_COLUMNS,
 )
+from solver.vocabulary import ExportFormat
 
-ExportFormat = Literal["parquet", "csv"]
 MEDIA_TYPES: dict[str, str] = {"parquet": "application/vnd.apache.parquet",
                                "csv": "text/csv; charset=utf-8"}
 #: Summary-table columns in export order.

@@ -173,6 +173,8 @@ def submit(
     json: JsonOpt = False,
 ) -> None:
     """Submit a study; prints its id (or, with --json, the study)."""
+    from service.lifecycle import StudyState
+
     doc = _study_file(study_file)
     spec = dict(doc["spec"])
     with _client(server, token) as client:
@@ -193,7 +195,7 @@ def submit(
         print_json(study)
     else:
         typer.echo(study["id"])
-    if wait and study["state"] != "completed":
+    if wait and study["state"] != StudyState.completed:
         raise typer.Exit(1)
 
 
@@ -202,6 +204,8 @@ def status(study_id: Annotated[str, typer.Argument(help="study id")], server: Se
     """A study's state and the count of its runs in each state."""
     from rich.table import Table
 
+    from service.lifecycle import RunState
+
     with _client(server, token) as client:
         study = client.study(study_id)
     if json:
@@ -209,12 +213,11 @@ def status(study_id: Annotated[str, typer.Argument(help="study id")], server: Se
         return
     p = study["progress"]
     table = Table(title=f"study {study['id']} ({study['name'] or 'unnamed'}): {study['state']}")
-    for col in ("runs", "queued", "running", "succeeded", "failed", "failed_resource",
-                "cancelled", "points"):
+    states = [state.value for state in RunState]
+    for col in ("runs", *states, "points"):
         table.add_column(col, justify="right")
-    table.add_row(str(study["n_runs"]), *(str(p[k]) for k in (
-        "queued", "running", "succeeded", "failed", "failed_resource", "cancelled")),
-        f"{p['points_done']}/{p['points_total']}")
+    table.add_row(str(study["n_runs"]), *(str(p[k]) for k in states),
+                  f"{p['points_done']}/{p['points_total']}")
     console.print(table)
 
 
@@ -309,6 +312,8 @@ def durability_remote(
     table. The local `hypodyn durability FILE` reads a per-tooth Parquet file instead."""
     from rich.table import Table
 
+    from service.lifecycle import AnalysisState
+
     if out is not None and out.suffix.lower() not in (".csv", ".parquet"):
         fail(f"--out must end in .csv or .parquet, not {out.suffix!r}")
     body = _request_file(request) if request is not None else {}
@@ -319,12 +324,12 @@ def durability_remote(
             analysis = client.durability(target_id, body, timeout=timeout)
         except HypodynError as exc:
             fail(str(exc), code=1 if exc.status_code >= 500 else 2)
-        if analysis["state"] == "succeeded" and out is not None:
+        if analysis["state"] == AnalysisState.succeeded and out is not None:
             client.export_durability(analysis["id"], out)
             err_console.print(f"wrote {out}", highlight=False)
     if json:
         print_json(analysis)
-    elif analysis["state"] == "succeeded":
+    elif analysis["state"] == AnalysisState.succeeded:
         summary = analysis["summary"]
         table = Table(title=f"durability {analysis['id']}: worst teeth per block of "
                             f"{summary['block_duration_s'] / 3600:g} h")
@@ -335,7 +340,7 @@ def durability_remote(
                             if isinstance(row[c], float) else str(row[c])
                             for c in WORST_COLUMNS))
         console.print(table)
-    if analysis["state"] != "succeeded":
+    if analysis["state"] != AnalysisState.succeeded:
         err_console.print(f"durability {analysis['id']} {analysis['state']}: "
                           f"{analysis['error']}", highlight=False)
         raise typer.Exit(1)

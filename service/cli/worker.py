@@ -150,7 +150,7 @@ def _follow(settings: Settings, study_id: uuid.UUID) -> None:
 
     from service.db import models
     from service.db.session import session_factory
-    from service.lifecycle import TERMINAL_STUDY_STATES, study_progress
+    from service.lifecycle import LIVE_RUN_STATES, TERMINAL_STUDY_STATES, study_progress
 
     with Progress("[progress.description]{task.description}", BarColumn(),
                   MofNCompleteColumn(), TimeElapsedColumn(), console=err_console,
@@ -162,7 +162,7 @@ def _follow(settings: Settings, study_id: uuid.UUID) -> None:
                 study = session.get_one(models.Study, study_id)
                 p = study_progress(session, study)
             bar.update(runs_bar, total=p["runs_total"],
-                       completed=p["runs_total"] - p["queued"] - p["running"])
+                       completed=p["runs_total"] - sum(p[s] for s in LIVE_RUN_STATES))
             bar.update(points_bar, total=p["points_total"], completed=p["points_done"])
             if study.state in TERMINAL_STUDY_STATES:
                 return
@@ -214,6 +214,7 @@ def run_study(
     and points, then the table of runs. Exit 1 if the study did not complete."""
     from pydantic import ValidationError
 
+    from service.lifecycle import StudyState
     from service.study_spec import StudySpec, StudySpecError, spec_error_text
     from solver.reference import reference_design
 
@@ -232,7 +233,7 @@ def run_study(
         _print_table(rows, f"study {spec.name or study_file.stem}: {state}")
         err_console.print(f"{len(rows)} runs, study {state}"
                           + ("" if data_dir else " (temporary database, removed)"))
-    if state != "completed":
+    if state != StudyState.completed:
         raise typer.Exit(1)
 
 

@@ -34,7 +34,7 @@ from service.durability.request import (
 )
 from service.durability.results import damage_series, damage_table, stored_dynamic_factor_map
 from service.durability.targets import submit_durability
-from service.export import MEDIA_TYPES, ExportFormat, encode
+from service.export import MEDIA_TYPES, encode
 from service.lifecycle import AnalysisState
 from service.outbox import dispatch_pending
 from service.plots import durability_damage_figure, dynamic_factor_map_figure
@@ -48,8 +48,8 @@ from service.schemas.durability import (
     LoadDistributionRead,
 )
 from service.settings import Settings
+from solver.vocabulary import ExportFormat, Flank, Member
 from solver.vocabulary import FailureMode as Mode
-from solver.vocabulary import Flank, Member
 from solver.vocabulary import MinerVariant as Miner
 
 router = APIRouter(tags=["durability"])

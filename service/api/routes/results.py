@@ -18,7 +18,6 @@ from service.api.errors import not_found, problem, unprocessable
 from service.db.models import Design, Project, Run, RunPoint, Study
 from service.export import (
     MEDIA_TYPES,
-    ExportFormat,
     encode,
     point_record,
     points_table,
@@ -37,6 +36,7 @@ from service.schemas.results import (
     ToothHistoryRead,
 )
 from service.schemas.runs import RunRead
+from solver.vocabulary import ExportFormat
 
 router = APIRouter()
 
