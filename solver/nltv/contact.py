@@ -15,7 +15,7 @@ the line of action, positive pushing the flanks apart on the drive side. Whether
 is inside its contact window at all (k > 0) is the caller's business: outside it F is 0.
 
 Two implementations of the same arithmetic, operation for operation, so they agree bit for bit
-(``tests/test_nltv_contact.py`` checks it on every branch):
+(``tests/solver/test_nltv_contact.py`` checks it on every branch):
 
 * :func:`contact_force`: scalar, compiled with numba and inlined into the integration kernel
   (:func:`solver.nltv.kernel._rhs`);

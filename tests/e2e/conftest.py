@@ -19,7 +19,6 @@ import psycopg
 import pytest
 import redis
 
-from tests.api.support import PG_SERVER, recreate_pg_database
 from tests.e2e.procs import (
     PG_DATABASE,
     REDIS_URL,
@@ -29,6 +28,7 @@ from tests.e2e.procs import (
     hypodyn_env,
     serve,
 )
+from tests.kit.databases import PG_SERVER, recreate_pg_database
 
 #: Bounded wait for a worker's "ready.", s.
 WORKER_START_TIMEOUT_S = 60.0

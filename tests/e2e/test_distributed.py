@@ -7,10 +7,13 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import pytest
 import redis
 
 from tests.e2e.procs import REDIS_URL, Stack
 from tests.e2e.scenario import run_scenario
+
+pytestmark = pytest.mark.e2e
 
 DRAIN_TIMEOUT_S = 15.0
 

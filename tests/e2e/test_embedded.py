@@ -9,9 +9,12 @@ import uuid
 from pathlib import Path
 
 import pyarrow.parquet as pq  # type: ignore[import-untyped]
+import pytest
 
 from tests.e2e.procs import ROOT, Stack, hypodyn
 from tests.e2e.scenario import REQUIRED_PATHS, check_openapi, run_scenario
+
+pytestmark = pytest.mark.e2e
 
 #: The study file the README shows for ``hypodyn submit``.
 STUDY_EXAMPLE = ROOT / "tests" / "e2e" / "data" / "study-example.json"

@@ -8,9 +8,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from service.client import HypodynClient
 from tests.e2e.procs import Services, create_tenant, hypodyn_env, serve
 from tests.e2e.scenario import REFERENCE_DESIGN
+
+pytestmark = pytest.mark.e2e
 
 #: One chunk per run, long enough (a few seconds) to be caught in flight.
 POINTS = 16

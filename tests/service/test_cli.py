@@ -14,6 +14,8 @@ from service.cli.main import app
 from solver.ltca.format import loads
 from solver.reference import reference_design, reference_design_dict
 
+pytestmark = pytest.mark.unit
+
 runner = CliRunner()
 
 

@@ -14,6 +14,8 @@ from typer.testing import CliRunner
 from service.cli.main import app
 from solver.reference import reference_design_dict
 
+pytestmark = pytest.mark.unit
+
 runner = CliRunner()
 
 

@@ -1,9 +1,9 @@
-"""Cases and helpers shared by the NLTV tests (physics.md §3.3–§5, §7.11–§7.18).
+"""Cases and helpers shared by the NLTV tests (docs/formulation.md §3.3–§5, §7.11–§7.18).
 
 Hand-built meshes and systems (a three-interface mean mesh, a torsional single-DOF reduction
 of the 14-DOF model, free bodies), signal analysis of a :class:`SteadyState` over its integer
 recorded cycles, the shifted backlash function and its potential, and the single-term harmonic
-balance of physics.md §5. Nothing here asserts: the tests do.
+balance of docs/formulation.md §5. Nothing here asserts: the tests do.
 """
 
 from __future__ import annotations
@@ -226,7 +226,7 @@ def continuation(system: NltvSystem, frequencies: Iterable[float], options: Nltv
 
 
 # --------------------------------------------------------------------------------------------
-# Backlash function and single-term HBM (physics.md §3.3, §5)
+# Backlash function and single-term HBM (docs/formulation.md §3.3, §5)
 # --------------------------------------------------------------------------------------------
 
 
@@ -242,7 +242,8 @@ def backlash_energy(x: npt.ArrayLike, backlash: float) -> FloatArray:
 
 
 def _ramp_terms(u: float, amplitude: float) -> tuple[float, float]:
-    """R₀ and R₁ of physics.md §5 for u + A cos θ (mean and first cosine harmonic of the ramp)."""
+    """R₀ and R₁ of docs/formulation.md §5 for u + A cos θ (mean and first cosine harmonic of
+    the ramp)."""
     theta = float(np.arccos(np.clip(-u / amplitude, -1.0, 1.0)))
     r0 = (u * theta + amplitude * np.sin(theta)) / np.pi
     r1 = (u * np.sin(theta) + amplitude * theta) / np.pi
@@ -250,7 +251,8 @@ def _ramp_terms(u: float, amplitude: float) -> tuple[float, float]:
 
 
 def describing_function(x_mean: float, amplitude: float, backlash: float) -> tuple[float, float]:
-    """(f₀, f₁): mean and first cosine harmonic of f(x_m + A cos θ), physics.md §5 closed form."""
+    """(f₀, f₁): mean and first cosine harmonic of f(x_m + A cos θ), the closed form of
+    docs/formulation.md §5."""
     a0, a1 = _ramp_terms(x_mean, amplitude)
     b0, b1 = _ramp_terms(-x_mean - backlash, amplitude)
     return a0 - b0, a1 + b1

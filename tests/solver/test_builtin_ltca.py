@@ -1,9 +1,9 @@
 """Built-in LTCA (solver.ltca.builtin): mesh geometry, conjugacy, load sharing, magnitudes.
 
-Tiers: geometry against the reference construction of physics.md §6.2 and hand formulas;
+Tiers: geometry against the reference construction of docs/formulation.md §6.2 and hand formulas;
 invariants that hold to round-off (conjugacy, torque balance, periodicity); physics of the load
 sharing (contact ratio grows with torque, secant vs incremental stiffness); magnitudes against the
-bands of physics.md §6; input validation.
+bands of docs/formulation.md §6; input validation.
 """
 
 from __future__ import annotations
@@ -27,7 +27,9 @@ from solver.ltca.data import COAST, DRIVE, LtcaData, LtcaLoadCase
 from solver.reference import reference_design, reference_design_dict
 from solver.synthesis import SynthesisOptions, synthesize
 
-#: physics.md §6.2: mesh point and drive line of action of the reference construction.
+pytestmark = pytest.mark.physics
+
+#: docs/formulation.md §6.2: mesh point and drive line of action of the reference construction.
 REF_POINT = np.array([0.091105, 0.012804, 0.020])
 REF_LOA = np.array([0.433904, 0.882777, 0.180090])
 TORQUES = (50.0, 300.0, 1000.0)
@@ -92,7 +94,7 @@ def variant(request: pytest.FixtureRequest, ref: Design) -> tuple[str, LtcaData]
 def test_mean_point_reproduces_the_reference_construction(ref: Design,
                                                           geometry: BuiltinGeometry) -> None:
     p = geometry.mean_point
-    assert np.linalg.norm(p - REF_POINT) < 1e-4          # within 0.1 mm of physics.md §6.2
+    assert np.linalg.norm(p - REF_POINT) < 1e-4          # within 0.1 mm of docs/formulation.md §6.2
     assert math.hypot(p[0], p[1]) == pytest.approx(ref.geometry.gear_mean_pitch_radius, rel=1e-12)
     o_p, z_p = ref.frames.pinion.origin_array, ref.frames.pinion.axes[:, 2]
     d = p - o_p
@@ -102,7 +104,8 @@ def test_mean_point_reproduces_the_reference_construction(ref: Design,
     assert angle < 0.05
     assert geometry.conjugacy_correction < 1e-12         # the drive n₀ is conjugate at P
     assert geometry.lambda_gz / geometry.lambda_pz == pytest.approx(ref.ratio, rel=1e-12)
-    assert geometry.lambda_pz == pytest.approx(0.020087, rel=2e-3)   # physics.md §6.2 h_p[5]
+    # docs/formulation.md §6.2 h_p[5]
+    assert geometry.lambda_pz == pytest.approx(0.020087, rel=2e-3)
 
 
 def test_derived_blank_numbers_follow_the_stated_formulas(ref: Design,
@@ -315,7 +318,8 @@ def test_stiffness_scales_with_youngs_modulus() -> None:
 
 
 def test_hertz_band_matches_the_durability_test_vector() -> None:
-    """durability.md §6 T5: w = 1000 N/mm, R' = 15 mm, steel → b_H = 0.411 mm, p0 = 1550 MPa."""
+    """docs/durability.md §10 T5: w = 1000 N/mm, R' = 15 mm, steel → b_H = 0.411 mm,
+    p0 = 1550 MPa."""
     from solver.ltca.builtin import _hertz_area
 
     design = _design()
@@ -366,11 +370,11 @@ def test_magnitudes_are_realistic(ref: Design) -> None:
     data = generate_ltca(ref, TORQUES)
     summaries = {lc.pinion_torque: load_case_summary(ref, lc) for lc in data.load_cases}
     for s in summaries.values():
-        assert 1e8 < s.stiffness_mean < 1e9               # physics.md §6: 1e8–1e9 N/m
+        assert 1e8 < s.stiffness_mean < 1e9               # docs/formulation.md §6: 1e8–1e9 N/m
         assert 0 < s.te_peak_to_peak < 1e-4                # tens of µrad
     nominal = summaries[300.0]
     assert 10e-6 < nominal.compression_mean < 60e-6       # "a few tens of µm" (ref: 49.8 µm)
-    assert 0.5e9 < 4 / math.pi * nominal.pressure_max < 2.5e9   # Hertz p0, durability.md §4
+    assert 0.5e9 < 4 / math.pi * nominal.pressure_max < 2.5e9   # Hertz p0, docs/formulation.md §6.1
     stiffness = [summaries[t].stiffness_mean for t in TORQUES]
     assert stiffness[0] < stiffness[1] < stiffness[2]  # load-stiffening
 

@@ -14,6 +14,8 @@ from solver.design import Design, parse_design
 from solver.errors import SolverInputError
 from solver.reference import reference_design_dict
 
+pytestmark = pytest.mark.unit
+
 
 def _with(path: str, value: Any) -> dict[str, Any]:
     data: dict[str, Any] = copy.deepcopy(reference_design_dict())

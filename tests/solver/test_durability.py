@@ -1,6 +1,6 @@
-"""Durability library (solver.durability): the checked test vectors of durability.md §6 (T1–T5,
-T9, T10, T13 only; T6–T8, T11 and everything §7 marks unverified are not oracles), invariants,
-and end-to-end chains on a real NLTV result of the reference design."""
+"""Durability library (solver.durability): the checked test vectors of docs/durability.md §10
+(T1–T5, T9, T10, T13 only; T6–T8, T11 and everything §10 marks unverified are not oracles),
+invariants, and end-to-end chains on a real NLTV result of the reference design."""
 
 from __future__ import annotations
 
@@ -54,7 +54,9 @@ from solver.durability.wear import archard_wear_depth, archard_wear_per_pass
 from solver.errors import SolverInputError
 from solver.nltv.history import ToothForceHistory
 
-#: ASTM E1049-85 example history (durability.md §1.3, T1/T2).
+pytestmark = pytest.mark.physics
+
+#: ASTM E1049-85 example history (docs/durability.md §2, T1/T2).
 ASTM = [-2.0, 1.0, -3.0, 5.0, -1.0, 3.0, -4.0, 4.0, -2.0]
 #: Mesh frequencies of the chain checks, Hz (pinion 2727, 9545 rpm).
 CHAIN_FREQUENCIES = (500.0, 1750.0)
@@ -296,7 +298,7 @@ def test_equivalent_torque_exponents_are_stated_from_the_curves() -> None:
 
 def test_iso_defaults_reproduce_the_checked_life_factor_line() -> None:
     m = iso_case_carburized()
-    # Z_NT = 1.6 at 1e5 and 1.0 at 5e7 (gfsReboucas/Drivetrain ISO_6336.m, durability.md §1.5)
+    # Z_NT = 1.6 at 1e5 and 1.0 at 5e7 (gfsReboucas/Drivetrain ISO_6336.m, docs/durability.md §5)
     assert float(m.contact.cycles_to_failure(1.6 * m.contact.knee_stress)) == pytest.approx(
         1e5, rel=1e-12
     )

@@ -1,5 +1,5 @@
 """LTI analyses: modes, Campbell diagram, frequency response, contact-loss band and the single-
-vs multi-point comparison (physics.md §4, §5, §7.7, §7.9, §7.15–7.17)."""
+vs multi-point comparison (docs/formulation.md §4, §5, §7.7, §7.9, §7.15–7.17)."""
 
 from __future__ import annotations
 
@@ -8,16 +8,6 @@ from typing import Any
 import numpy as np
 import pytest
 import scipy.linalg
-from test_model import (
-    R_BG,
-    R_BP,
-    conjugate_direction,
-    design_with,
-    mean_mesh,
-    ref_model,
-    split_mesh,
-    spur_design,
-)
 
 from solver.design import Design
 from solver.errors import SolverInputError
@@ -42,6 +32,18 @@ from solver.model import (
     build_model,
     static_equilibrium,
 )
+from tests.solver.test_model import (
+    R_BG,
+    R_BP,
+    conjugate_direction,
+    design_with,
+    mean_mesh,
+    ref_model,
+    split_mesh,
+    spur_design,
+)
+
+pytestmark = pytest.mark.physics
 
 NO_DAMPING = {"support_ratio": 0.0, "shaft_ratio": 0.0, "mesh_ratio": 0.0}
 BAND = np.linspace(20.0, 5000.0, 997)

@@ -20,7 +20,6 @@ import json
 import math
 import re
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -39,6 +38,9 @@ from solver.ltca.format import (
     validate,
 )
 from solver.reference import reference_design
+from tests.kit import ROOT
+
+pytestmark = pytest.mark.unit
 
 N_P, N_G, N_ROLL = 11, 41, 8
 PITCH = 2.0 * math.pi / N_P
@@ -327,7 +329,7 @@ def test_round_trip_property(data: LtcaData) -> None:
 
 
 def test_the_specification_examples_are_valid_and_agree() -> None:
-    spec = (Path(__file__).resolve().parents[1] / "docs" / "ltca-format.md").read_text("utf-8")
+    spec = (ROOT / "docs" / "ltca-format.md").read_text("utf-8")
     blocks = dict(re.findall(r"```(csv|json)\n(.*?)```", spec, flags=re.DOTALL))
     from_csv, from_json = loads(blocks["csv"], DESIGN), loads(blocks["json"], DESIGN)
     assert_same(from_csv, from_json)

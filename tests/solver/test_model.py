@@ -1,5 +1,5 @@
 """The 14-DOF model: matrix invariants, the spur/helical limits of the directional vectors, the
-damping constructions and the static balance (physics.md §3, §7.7–7.10, §7.15).
+damping constructions and the static balance (docs/formulation.md §3, §7.7–7.10, §7.15).
 
 The helpers at the top (design variants, hand-built mean meshes) are also used by
 test_linear.py.
@@ -36,6 +36,8 @@ from solver.model import (
     static_equilibrium,
 )
 from solver.reference import reference_design_dict
+
+pytestmark = pytest.mark.physics
 
 # ----------------------------------------------------------------------------------------------
 # Helpers
@@ -139,7 +141,7 @@ def split_mesh(design: Design, n: int, offsets: np.ndarray | None = None,
 
 
 def conjugate_direction(design: Design) -> np.ndarray:
-    """Unit t ⟂ L along which a mesh point can slide keeping λ_gz/λ_pz (physics.md §7.4):
+    """Unit t ⟂ L along which a mesh point can slide keeping λ_gz/λ_pz (docs/formulation.md §7.4):
     δλ_lz = s t·(L × Z_l), so t ⟂ (L × Z_g − ρ L × Z_p) with ρ = λ_gz/λ_pz."""
     mc = design.mesh_constant
     assert mc is not None
@@ -313,7 +315,7 @@ def test_element_damping_values(design: Design) -> None:
     lam_p, lam_g = m.mesh.h_pinion[0, 5], m.mesh.h_gear[0, 5]
     m_e = 1 / (lam_p**2 / 1.5e-3 + lam_g**2 / 0.06)
     assert m.effective_mass == pytest.approx(m_e, rel=1e-12)
-    assert m_e == pytest.approx(2.759, abs=1e-3)  # physics.md §6.2
+    assert m_e == pytest.approx(2.759, abs=1e-3)  # docs/formulation.md §6.2
     assert m.mesh_damping[0] == pytest.approx(2 * dm.mesh_ratio * np.sqrt(3e8 * m_e))
 
 
@@ -372,7 +374,7 @@ def test_static_balance_single_point(design: Design) -> None:
     s = static_equilibrium(build_model(design, mesh))
     lam_p, lam_g = mesh.h_pinion[0, 5], mesh.h_gear[0, 5]
     assert s.total_mesh_force == pytest.approx(300.0 / lam_p, rel=1e-9)
-    assert s.total_mesh_force == pytest.approx(14.94e3, rel=1e-3)  # physics.md §6.2
+    assert s.total_mesh_force == pytest.approx(14.94e3, rel=1e-3)  # docs/formulation.md §6.2
     assert s.load_torque == pytest.approx(s.total_mesh_force * lam_g, rel=1e-9)
     assert s.approach[0] == pytest.approx(s.total_mesh_force / 3e8, rel=1e-9)
     assert s.displacement[TH_L] == 0.0

@@ -1,5 +1,6 @@
 """Outputs of the NLTV steady state (solver.nltv.outputs) and per-tooth force histories
-(solver.nltv.history): identities, LTI limits and contact-loss physics (physics.md §3.3, §5)."""
+(solver.nltv.history): identities, LTI limits and contact-loss physics (docs/formulation.md
+§3.3, §5)."""
 
 from __future__ import annotations
 
@@ -30,6 +31,8 @@ from solver.nltv.outputs import (
 from solver.nltv.steady import SteadyState, solve_point
 from solver.nltv.system import NltvOptions, NltvSystem, build_nltv_system
 from solver.reference import reference_design_dict
+
+pytestmark = pytest.mark.physics
 
 #: Coarse options: 8 recorded cycles, 64 steps per cycle at least (more where ω_max asks).
 COARSE = NltvOptions(record_cycles=8, min_steps_per_cycle=64)
@@ -126,7 +129,7 @@ def test_mesh_harmonics_rejects_orders_at_nyquist_and_partial_cycles() -> None:
 
 
 # --------------------------------------------------------------------------------------------
-# Constant mesh without contact loss: the LTI limit (physics.md §7.11a, §7.14)
+# Constant mesh without contact loss: the LTI limit (docs/formulation.md §7.11a, §7.14)
 # --------------------------------------------------------------------------------------------
 
 
@@ -202,7 +205,7 @@ def test_time_histories_are_consistent_with_the_recording(
 
 
 # --------------------------------------------------------------------------------------------
-# Light load near resonance: contact loss (physics.md §5, §7.11b)
+# Light load near resonance: contact loss (docs/formulation.md §5, §7.11b)
 # --------------------------------------------------------------------------------------------
 
 

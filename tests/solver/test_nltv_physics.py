@@ -1,9 +1,10 @@
-"""Physics proofs of the NLTV solver (physics.md §7 items 11–14 and 18).
+"""Physics proofs of the NLTV solver (docs/formulation.md §7 items 11–14 and 18).
 
 Each test states its tolerance and why. Units SI. The systems are the reference design
 (constant single-point mesh, a hand-built three-interface mean mesh, the built-in LTCA
-multi-point table) and reductions of it built in ``tests/nltv_cases.py`` (torsional SDOF, free
-bodies, undamped copies, tables with a time-varying stiffness and directional vector).
+multi-point table) and reductions of it built in ``tests/solver/nltv_cases.py`` (torsional
+SDOF, free bodies, undamped copies, tables with a time-varying stiffness and directional
+vector).
 
 Signals are analysed over the integer number of recorded mesh cycles with a plain DFT (no
 window), with time from the start of the recording, where the TE phase is zero.
@@ -16,7 +17,17 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
-from nltv_cases import (
+from scipy.integrate import simpson
+
+from solver.design import Design
+from solver.errors import SolverInputError
+from solver.linear import contact_loss_band, frequency_response
+from solver.mesh_params import MeanMesh, constant_mesh
+from solver.model import static_equilibrium
+from solver.nltv.steady import CHUNK_CYCLES, SteadyState, solve_point
+from solver.nltv.system import NltvOptions, NltvSystem, build_nltv_system
+from solver.nltv.tables import MeshTimeTables, tables_from_mean
+from tests.solver.nltv_cases import (
     approach,
     backlash_energy,
     backlash_force,
@@ -32,19 +43,11 @@ from nltv_cases import (
     undamped,
     with_damping,
 )
-from scipy.integrate import simpson
 
-from solver.design import Design
-from solver.errors import SolverInputError
-from solver.linear import contact_loss_band, frequency_response
-from solver.mesh_params import MeanMesh, constant_mesh
-from solver.model import static_equilibrium
-from solver.nltv.steady import CHUNK_CYCLES, SteadyState, solve_point
-from solver.nltv.system import NltvOptions, NltvSystem, build_nltv_system
-from solver.nltv.tables import MeshTimeTables, tables_from_mean
+pytestmark = pytest.mark.physics
 
-LIGHT_TORQUE = 50.0  # N·m, the light-load case of physics.md §6.2
-TE = 1e-6  # m, the unit TE of physics.md §6.2
+LIGHT_TORQUE = 50.0  # N·m, the light-load case of docs/formulation.md §6.2
+TE = 1e-6  # m, the unit TE of docs/formulation.md §6.2
 
 
 def _peaks(freqs: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -177,7 +180,7 @@ def test_contact_loss_threshold_is_the_linear_prediction(design: Design,
 # §7.11(c), §7.18: softening jump and up/down hysteresis at light load and low damping
 # --------------------------------------------------------------------------------------------
 
-SWEEP_TE = 2e-6  # m, the light-load jump case of physics.md §6.2
+SWEEP_TE = 2e-6  # m, the light-load jump case of docs/formulation.md §6.2
 SWEEP = np.arange(2800.0, 3700.0 + 1.0, 20.0)  # through the main mesh resonance (≈3.2 kHz)
 
 
@@ -439,7 +442,7 @@ def test_energy_is_conserved_with_constant_mesh(design: Design, torque: float, k
 
 def _pumped_system(design: Design, torque: float, te: float) -> NltvSystem:
     """Undamped constant-mesh system whose tables get k(φ) = k̄ [1 + 0.05 cos N_pφ +
-    0.02 cos 2N_pφ] (the TVMS of physics.md §6.2) and h̃(φ) = h̃̄ [1 + 0.01 sin N_pφ] (a
+    0.02 cos 2N_pφ] (the TVMS of docs/formulation.md §6.2) and h̃(φ) = h̃̄ [1 + 0.01 sin N_pφ] (a
     ratio-preserving stand-in for a moving mesh point), with a harmonic TE of amplitude te."""
     d = undamped(design)
     base = build_nltv_system(d, constant_mesh(d), te_amplitude=np.array([te + 0j]),

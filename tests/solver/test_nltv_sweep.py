@@ -12,6 +12,8 @@ from solver.nltv.steady import solve_point
 from solver.nltv.sweep import dte_rms, sweep
 from solver.nltv.system import NltvOptions, NltvSystem, build_nltv_system
 
+pytestmark = pytest.mark.physics
+
 FAST = NltvOptions(record_cycles=8, min_steps_per_cycle=64)
 
 

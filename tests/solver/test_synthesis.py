@@ -1,4 +1,5 @@
-"""Mesh synthesis: physics.md §7 items 1-3 (identities on arbitrary cells) and the table API."""
+"""Mesh synthesis: docs/formulation.md §7 items 1-3 (identities on arbitrary cells) and the table
+API."""
 
 from __future__ import annotations
 
@@ -19,6 +20,8 @@ from solver.synthesis import (
     central_axis_point,
     synthesize,
 )
+
+pytestmark = pytest.mark.physics
 
 
 def _all_cells_wrench(lc: LtcaLoadCase) -> Wrench:

@@ -18,16 +18,6 @@ from pathlib import Path
 
 import pytest
 import redis
-from worker_helpers import (
-    Submit,
-    assert_exactly_once,
-    count,
-    nltv_spec,
-    project_root,
-    runs_of,
-    torque_study_spec,
-    wait_for_study,
-)
 
 from service.db import models
 from service.db.session import session_factory, write_session
@@ -35,7 +25,13 @@ from service.durability.request import DurabilityRequest
 from service.durability.targets import submit_durability
 from service.outbox import dispatch_pending
 from service.settings import Settings
+from tests.kit import ROOT
+from tests.kit.databases import count, runs_of
+from tests.kit.studies import Submit, nltv_spec, torque_study_spec
+from tests.kit.waits import assert_exactly_once, wait_for_study
 from worker.celery_app import celery_config, make_celery, time_limits
+
+pytestmark = pytest.mark.integration
 
 REDIS_URL = "redis://127.0.0.1:6379/3"
 #: Test timings: heartbeat and visibility timeout short enough to watch recovery happen.
@@ -103,7 +99,7 @@ def _start(name: str, tmp: Path, settings: Settings) -> Worker:
             [sys.executable, "-m", "celery", "-A", "worker.celery_app", "worker",
              "-Q", "sweeps,mesh", "-c", "1", "-n", f"{name}@%h", "--loglevel=INFO",
              "--without-gossip", "--without-mingle", "--without-heartbeat"],
-            cwd=project_root(), env=env, stdout=out, stderr=subprocess.STDOUT,
+            cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT,
             start_new_session=True)  # its own process group: the worker and its pool
     return Worker(name, process, log)
 

@@ -7,9 +7,11 @@ from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
-from worker_helpers import nltv_spec
 
 from service.cli.main import app
+from tests.kit.studies import nltv_spec
+
+pytestmark = pytest.mark.integration
 
 runner = CliRunner()
 

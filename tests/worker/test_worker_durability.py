@@ -12,7 +12,7 @@ import uuid
 from datetime import timedelta
 from typing import Any
 
-from worker_helpers import Submit, count, torque_study_spec, wait_for_study
+import pytest
 
 from service.db import models
 from service.db.session import session_factory, write_session
@@ -20,9 +20,14 @@ from service.durability.request import DurabilityRequest
 from service.durability.targets import submit_durability
 from service.lifecycle import TERMINAL_ANALYSIS_STATES, lock_analysis, utcnow
 from service.settings import Settings
+from tests.kit.databases import count
+from tests.kit.studies import Submit, torque_study_spec
+from tests.kit.waits import wait_for_study
 from worker.durability import execute_durability
 from worker.embedded import start_embedded_pool, stop_embedded_pool
 from worker.reaper import reap_stale_jobs
+
+pytestmark = pytest.mark.integration
 
 #: Damage rows of a default analysis: 2 Miner variants × (11 + 41 teeth) × 2 flanks × 2 modes.
 ROWS = 2 * (11 + 41) * 2 * 2

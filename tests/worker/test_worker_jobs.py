@@ -8,16 +8,8 @@ import time
 import uuid
 
 import numpy as np
+import pytest
 from sqlalchemy import select
-from worker_helpers import (
-    Submit,
-    assert_exactly_once,
-    count,
-    ltca_dataset,
-    nltv_spec,
-    runs_of,
-    wait_for_study,
-)
 
 from service.db import models
 from service.db.session import session_factory, write_session
@@ -34,9 +26,14 @@ from solver.model import build_model
 from solver.nltv.sweep import sweep
 from solver.nltv.system import NltvOptions
 from solver.reference import reference_design
+from tests.kit.databases import count, ltca_dataset, runs_of
+from tests.kit.studies import Submit, nltv_spec
+from tests.kit.waits import assert_exactly_once, wait_for_study
 from worker import chunk as jobs
 from worker.compute import compute_chunk
 from worker.embedded import start_embedded_pool
+
+pytestmark = pytest.mark.integration
 
 
 def test_nltv_study_stores_every_point_exactly_once(db: Settings, submit: Submit) -> None:

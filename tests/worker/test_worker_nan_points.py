@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import pytest
 from sqlalchemy import select
 
 from service.db import models
@@ -12,6 +13,8 @@ from service.db.session import session_factory, write_session
 from service.settings import Settings
 from worker.chunk import _store_points
 from worker.compute import PointRow
+
+pytestmark = pytest.mark.integration
 
 COLUMNS: dict[str, Any] = {
     "status": "periodic", "period": 1, "dte_rms": 1e-6, "dte_peak_to_peak": 3e-6,

@@ -7,16 +7,21 @@ from __future__ import annotations
 import uuid
 from datetime import timedelta
 
+import pytest
 from sqlalchemy import select
-from worker_helpers import Submit, assert_exactly_once, count, nltv_spec, runs_of, wait_for_study
 
 from service.db import models
 from service.db.session import session_factory, write_session
 from service.lifecycle import utcnow
 from service.settings import Settings
+from tests.kit.databases import count, runs_of
+from tests.kit.studies import Submit, nltv_spec
+from tests.kit.waits import assert_exactly_once, wait_for_study
 from worker.chunk import execute_chunk
 from worker.embedded import start_embedded_pool
 from worker.reaper import reap_stale_jobs
+
+pytestmark = pytest.mark.integration
 
 TIMEOUT_S = 5.0
 

@@ -3,13 +3,17 @@ never 403); /health and /openapi.json are open."""
 
 from __future__ import annotations
 
+import pytest
 from sqlalchemy import select
 
 from service.auth import hash_token
 from service.db.models import Token
 from service.db.session import write_session
-from tests.api.factories import design_body, insert_results, ltca_csv
-from tests.api.support import Api, row_counts
+from tests.kit.api import Api
+from tests.kit.databases import row_counts
+from tests.kit.factories import design_body, insert_results, ltca_csv
+
+pytestmark = pytest.mark.integration
 
 UNAUTHORIZED = {"detail": "missing or invalid bearer token"}
 

@@ -21,9 +21,11 @@ from typer.testing import CliRunner
 
 from service.cli.main import app as cli
 from service.client import HypodynClient, HypodynError
-from tests.api.factories import design_body, ltca_csv
+from tests.kit import ROOT
+from tests.kit.factories import design_body, ltca_csv
 
-ROOT = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.integration
+
 STARTUP_TIMEOUT_S = 60.0
 
 

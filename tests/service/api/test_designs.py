@@ -5,12 +5,16 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 
+import pytest
 from fastapi.testclient import TestClient
 
 from service.repository import canonical_design_json, design_hash
 from solver.reference import reference_design
-from tests.api.factories import design_body
-from tests.api.support import Api, row_counts
+from tests.kit.api import Api
+from tests.kit.databases import row_counts
+from tests.kit.factories import design_body
+
+pytestmark = pytest.mark.integration
 
 
 def test_create_then_repost_returns_the_same_resource(api: Api) -> None:

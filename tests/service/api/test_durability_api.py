@@ -24,9 +24,11 @@ from sqlalchemy import select
 
 from service.db.models import Run, Study, ToothHistory
 from service.db.session import session_factory, write_session
-from tests.api.factories import design_body
-from tests.api.support import Api
+from tests.kit.api import Api
+from tests.kit.factories import design_body
 from worker.embedded import start_embedded_pool, stop_embedded_pool
+
+pytestmark = pytest.mark.integration
 
 TORQUES = (200.0, 400.0)  # N·m
 FREQUENCIES = (500.0, 1750.0)  # Hz
@@ -215,7 +217,7 @@ def test_duty_time_doubles_damage_and_torque_follows_the_sn_exponent(pool: Api) 
                                                                "run1:independent/1"]
 
     # 800 N·m scales the 400 N·m history by 2: one S-N slope (all below the knee), so
-    # D(2T)/D(T) = 2^(k·p), p = 1 (σ_F ∝ F) or 1/2 (σ_H ∝ √F), as in tests/test_durability.py
+    # D(2T)/D(T) = 2^(k·p), p = 1 (σ_F ∝ F) or 1/2 (σ_H ∝ √F), as in tests/solver/test_durability.py
     base = _analyse(api.a, path, {"duty": duty(400.0, (1800.0, 1800.0))})
     scaled = _analyse(api.a, path, {"duty": duty(800.0, (1800.0, 1800.0))})
     assert all(p["torque_scale"] == 2.0 and p["simulated_torque"] == 400.0

@@ -7,10 +7,14 @@ import json
 from typing import Any
 
 import anyio
+import pytest
 
 from service.api.middleware import MULTIPART_ALLOWANCE
-from tests.api.factories import design_body, ltca_csv, ltca_json
-from tests.api.support import UPLOAD_LIMIT, Api, row_counts
+from tests.kit.api import Api
+from tests.kit.databases import UPLOAD_LIMIT, row_counts
+from tests.kit.factories import design_body, ltca_csv, ltca_json
+
+pytestmark = pytest.mark.integration
 
 CSV = {"Content-Type": "text/csv"}
 TOO_LARGE = {"detail": f"upload too large: the limit is {UPLOAD_LIMIT} bytes"}

@@ -16,7 +16,9 @@ from service.db.migrations import alembic_config, upgrade_database
 from service.db.models import Base
 from service.db.session import engine_for
 from service.settings import Settings
-from tests.api.support import drop_pg_database, make_settings
+from tests.kit.databases import drop_pg_database, make_settings
+
+pytestmark = pytest.mark.integration
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])

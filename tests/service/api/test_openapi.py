@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from typing import Any
 
+import pytest
 from fastapi import FastAPI
+
+pytestmark = pytest.mark.integration
 
 
 def _operations(app: FastAPI) -> list[tuple[str, str, dict[str, Any]]]:

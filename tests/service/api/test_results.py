@@ -12,8 +12,10 @@ import pyarrow.parquet as pq  # type: ignore[import-untyped]
 import pytest
 
 from service.export import hypodyn_version
-from tests.api.factories import design_body, insert_results
-from tests.api.support import Api
+from tests.kit.api import Api
+from tests.kit.factories import design_body, insert_results
+
+pytestmark = pytest.mark.integration
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

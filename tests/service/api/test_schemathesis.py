@@ -1,4 +1,4 @@
-"""Property-based fuzzing of the OpenAPI document with Schemathesis (service.md §5), in
+"""Property-based fuzzing of the OpenAPI document with Schemathesis (docs/reliability.md §5), in
 process over ASGI, authenticated as a project that owns a design, an LTCA dataset and stored
 results: no request may crash the server (5xx), and every response must be declared in the
 document and match its schema. Skipped where Schemathesis is not installed."""
@@ -8,11 +8,14 @@ from __future__ import annotations
 import os
 from typing import Any
 
+import pytest
 import schemathesis
 from hypothesis import HealthCheck, given, settings
 
-from tests.api.factories import design_body, insert_results, ltca_csv
-from tests.api.support import Api
+from tests.kit.api import Api
+from tests.kit.factories import design_body, insert_results, ltca_csv
+
+pytestmark = pytest.mark.integration
 
 #: Examples per operation: few, to keep the suite fast; HYPODYN_FUZZ_EXAMPLES=200 digs deeper.
 MAX_EXAMPLES = int(os.environ.get("HYPODYN_FUZZ_EXAMPLES", "6"))

@@ -6,12 +6,16 @@ from __future__ import annotations
 
 from typing import Any
 
+import pytest
 from sqlalchemy import update
 
 from service.db.models import Run, Study
 from service.db.session import write_session
-from tests.api.factories import design_body, ltca_csv
-from tests.api.support import Api, row_counts
+from tests.kit.api import Api
+from tests.kit.databases import row_counts
+from tests.kit.factories import design_body, ltca_csv
+
+pytestmark = pytest.mark.integration
 
 REUSED_KEY = {"detail": "Idempotency-Key was already used for a different study"}
 

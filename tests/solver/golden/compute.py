@@ -6,11 +6,11 @@ the undamped modes (constant mesh and synthesized mesh), an LTI frequency-respon
 short NLTV sweep of the multi-point mesh with its per-tooth force histories, and a
 continuation sweep of the constant mesh through the backlash contact-loss band. The result is
 plain JSON; ``reference.json`` next to this file holds the values the solver gave when the
-golden master was recorded, and ``tests/solver/test_golden_master.py`` compares them.
+golden master was recorded, and ``tests/solver/golden/test_golden_master.py`` compares them.
 
 Regenerate only when an issue says a number must move, and say so in the commit:
 
-    python -m tests.golden.compute --write
+    python -m tests.solver.golden.compute --write
 """
 
 from __future__ import annotations

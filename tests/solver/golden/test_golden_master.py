@@ -1,6 +1,6 @@
 """The golden master: the reference design's numbers, stage by stage, as recorded in
-``tests/golden/reference.json`` (see :mod:`tests.golden.compute`). A refactor that moves any of
-them fails here, naming each value that moved.
+``tests/solver/golden/reference.json`` (see :mod:`tests.solver.golden.compute`). A refactor
+that moves any of them fails here, naming each value that moved.
 
 Tolerances (relative, with an absolute floor for values that are zero in exact arithmetic):
 
@@ -20,7 +20,7 @@ from typing import Any
 
 import pytest
 
-from tests.golden.compute import REFERENCE, compute
+from tests.solver.golden.compute import REFERENCE, compute
 
 pytestmark = pytest.mark.physics
 

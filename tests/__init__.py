@@ -1,0 +1,1 @@
+"""The test suite of hypodyn (see tests/README.md)."""

@@ -1,0 +1,1 @@
+"""Tests of the application layer ``service``: the command line, study specs, the REST API."""

@@ -1,0 +1,1 @@
+"""Tests of the numerical library ``solver``: physics, formats, validation, the golden master."""
