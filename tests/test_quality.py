@@ -23,6 +23,6 @@ def test_ruff_reports_no_problems() -> None:
     assert result.returncode == 0, result.stdout + result.stderr
 
 
-def test_mypy_strict_passes_on_the_solver() -> None:
+def test_mypy_strict_passes_on_solver_service_and_worker() -> None:
     result = _run("mypy")  # files and strictness come from pyproject.toml
     assert result.returncode == 0, result.stdout + result.stderr

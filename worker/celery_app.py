@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 import os
 import weakref
-from typing import Any, ClassVar
+from typing import Any
 
 from celery import Celery, bootsteps
 from celery.signals import worker_init, worker_process_init
@@ -49,8 +49,7 @@ _app_settings: weakref.WeakKeyDictionary[Celery, Settings] = weakref.WeakKeyDict
 
 def _queue(name: str) -> Queue:
     """A queue with its own direct exchange and routing key (no default-exchange sharing)."""
-    return Queue(name, Exchange(name, type="direct"),  # type: ignore[no-untyped-call]
-                 routing_key=name)
+    return Queue(name, Exchange(name, type="direct"), routing_key=name)
 
 
 def app_settings(app: Celery) -> Settings:
@@ -112,7 +111,7 @@ class ReaperStep(bootsteps.StartStopStep):
     child deadlocked on its first import.) Every worker runs one; concurrent passes are safe,
     each transition re-checks its rows under their locks."""
 
-    requires: ClassVar[tuple[str, ...]] = ("celery.worker.components:Timer",)
+    requires = ("celery.worker.components:Timer",)
 
     def __init__(self, parent: Any, **kwargs: Any) -> None:
         super().__init__(parent, **kwargs)

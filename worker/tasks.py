@@ -18,13 +18,13 @@ from worker.jobs import JOBS, RETRIED_ERRORS, RETRY_BACKOFF_MAX_S, run_job
 
 
 def _task(name: str) -> Task[Any, str]:
-    def run(self: Task[Any, str], **kwargs: Any) -> str:
+    def run(self: Task[Any, Any], /, **kwargs: Any) -> str:
         return run_job(app_settings(self.app), name, kwargs, attempt_of(self.request.id))
 
     run.__name__ = run.__qualname__ = name.rsplit(".", 1)[-1]
     run.__doc__ = f"The Celery task {name!r} (see worker.jobs)."
     task: Task[Any, str] = app.task(name=name, bind=True, autoretry_for=RETRIED_ERRORS,
-                                    retry_backoff=True, retry_backoff_max=RETRY_BACKOFF_MAX_S,
+                                    retry_backoff=True, retry_backoff_max=int(RETRY_BACKOFF_MAX_S),
                                     max_retries=None)(run)
     return task
 

@@ -58,7 +58,7 @@ def summary_path(tooth_path: Path) -> Path:
 
 def _read_tooth_table(path: Path) -> Any:
     """The per-tooth Parquet table, after checking it exists, has the columns and has rows."""
-    import pyarrow.parquet as pq
+    import pyarrow.parquet as pq  # type: ignore[import-untyped]
 
     if not path.is_file():
         fail(f"cannot read per-tooth results {str(path)!r}: no such file")

@@ -102,8 +102,8 @@ def write_parquet(system: NltvSystem, result: SweepResult, path: Path) -> Path:
     """Time histories of every point (one row per recorded step) to ``path``, and each point's
     per-tooth force history to ``<stem>.tooth.parquet``; units in the schema metadata."""
     import numpy as np
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+    import pyarrow as pa  # type: ignore[import-untyped]
+    import pyarrow.parquet as pq  # type: ignore[import-untyped]
 
     from solver.nltv.outputs import time_histories
 
