@@ -24,8 +24,8 @@ Package map:
 * ``durability/``: durability from per-tooth dynamic force histories: cycles, stress, S-N,
   damage, K_v, wear;
 * ``geometry``: body frames, directional vectors and rotation radii;
-* ``errors``: the exception hierarchy (:class:`SolverInputError`, :class:`LtcaFormatError`,
-  :class:`ConvergenceError`) and :class:`~solver.errors.Problem`;
+* ``errors``: the exceptions (:class:`SolverInputError`, :class:`LtcaFormatError`) and
+  :class:`~solver.errors.Problem`;
 * ``readonly``: read-only array copies for frozen inputs and results;
 * ``vocabulary``: the closed sets of names (flanks, members, mesh models, sweep directions,
   point statuses, regimes, …) as ``Literal`` types with their value tuples.
@@ -46,14 +46,13 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING
 
-from solver.errors import ConvergenceError, LtcaFormatError, SolverInputError
+from solver.errors import LtcaFormatError, SolverInputError
 
 if TYPE_CHECKING:
     from solver.design import Design, parse_design
     from solver.reference import reference_design
 
 __all__ = [
-    "ConvergenceError",
     "Design",
     "LtcaFormatError",
     "SolverInputError",

@@ -42,7 +42,3 @@ class LtcaFormatError(SolverInputError):
         more = len(self.problems) - max_listed
         tail = f"\n  ... and {more} more" if more > 0 else ""
         super().__init__(f"invalid LTCA data ({len(self.problems)} problems):\n{shown}{tail}")
-
-
-class ConvergenceError(RuntimeError):
-    """An iterative computation did not converge where the caller asked for it to raise."""
