@@ -44,7 +44,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -81,6 +80,7 @@ from solver.ltca.builtin_geometry import (
     ltca_geometry,
 )
 from solver.ltca.data import COAST, DRIVE, ContactCells, LtcaData, LtcaLoadCase, LtcaSource
+from solver.vocabulary import ContactLaw
 
 __all__ = [
     "DEFAULT_DEPTH_IN_MODULES",
@@ -119,7 +119,6 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
-ContactLaw = Literal["linear", "hertz"]
 #: Default δ_ref of the hertz law, m: the cell approach at which power law and linear law give the
 #: same force. 20 µm is close to the force-weighted mean cell approach of the reference design at
 #: its nominal 300 N·m (23 µm), so both laws share the load alike near nominal torque.
@@ -556,7 +555,7 @@ def load_case_summary(design: Design, load_case: LtcaLoadCase) -> LoadCaseSummar
 
     c = load_case.cells
     n_roll = load_case.n_roll
-    flank: Literal["drive", "coast"] = "drive" if load_case.pinion_torque > 0 else "coast"
+    flank: Flank = "drive" if load_case.pinion_torque > 0 else "coast"
     single = synthesize(
         LtcaData(design.teeth.pinion, design.teeth.gear, (load_case,)),
         design,

@@ -29,6 +29,7 @@ from scipy.optimize import brentq
 
 from solver.design import Design
 from solver.errors import SolverInputError
+from solver.vocabulary import Flank
 
 __all__ = [
     "DEFAULT_DEPTH_IN_MODULES",
@@ -56,7 +57,6 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 
-Flank = Literal["drive", "coast"]
 MeanPointRule = Literal["conjugate", "tangent"]
 PressureComponent = Literal["toward_pinion", "toward_gear"]
 

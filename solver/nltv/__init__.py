@@ -28,9 +28,7 @@ from solver.nltv.contact import (
 from solver.nltv.history import NO_SLOT, ToothForceHistory, all_tooth_histories, tooth_force_history
 from solver.nltv.kernel import KernelInputs
 from solver.nltv.outputs import (
-    REGIMES,
     PointSummary,
-    Regime,
     TimeHistories,
     mesh_harmonics,
     summarize,
@@ -40,6 +38,7 @@ from solver.nltv.steady import SteadyState, kernel_inputs, solve_point
 from solver.nltv.sweep import Direction, Jump, Mode, SweepResult, dte_rms, sweep
 from solver.nltv.system import COAST_MODEL, NltvOptions, NltvSystem, StatusName, build_nltv_system
 from solver.nltv.tables import MeshTimeTables, StepEnds, tables_from_mean, tables_from_mesh
+from solver.vocabulary import REGIMES, Regime
 
 __all__ = [
     "BACK_CONTACT",

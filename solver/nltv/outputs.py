@@ -26,7 +26,6 @@ with a harmonic TE they compare one to one with :func:`solver.linear.frequency_r
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -40,15 +39,13 @@ from solver.nltv.contact import contact_force_array, contact_state_array
 from solver.nltv.steady import SteadyState
 from solver.nltv.system import NltvSystem, StatusName
 from solver.nltv.tables import MeshTimeTables
+from solver.vocabulary import Regime
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
-Regime = Literal["no_impact", "single_sided", "double_sided"]
-#: The contact regimes of docs/formulation.md §3.3, from the mildest.
-REGIMES: tuple[Regime, ...] = ("no_impact", "single_sided", "double_sided")
 
 
 def _freeze(obj: object) -> None:

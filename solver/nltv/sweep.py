@@ -19,7 +19,6 @@ import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -27,10 +26,12 @@ import numpy.typing as npt
 from solver.errors import SolverInputError
 from solver.nltv.steady import SteadyState, solve_point
 from solver.nltv.system import NltvOptions, NltvSystem
+from solver.vocabulary import SweepDirection, SweepMode
 
 FloatArray = npt.NDArray[np.float64]
-Direction = Literal["up", "down", "both"]
-Mode = Literal["independent", "continuation"]
+#: Sweep words (the vocabulary's), under the short names this module's API uses.
+Direction = SweepDirection
+Mode = SweepMode
 Progress = Callable[[int, int], None]
 
 #: Neighbouring points whose DTE RMS differ by more than this factor mark a jump.

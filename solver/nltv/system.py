@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -24,6 +23,7 @@ from solver.model import (
     static_equilibrium,
 )
 from solver.nltv.tables import MeshTimeTables, tables_from_mean, tables_from_mesh
+from solver.vocabulary import SteadyStatus
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
@@ -294,4 +294,5 @@ def build_nltv_system(
     )
 
 
-StatusName = Literal["periodic", "non_periodic", "max_cycles"]
+#: How an NLTV point ended (the vocabulary's steady-state statuses).
+StatusName = SteadyStatus
