@@ -5,11 +5,16 @@ ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 NUMBA_CACHE_DIR=/tmp/numba-cach
 WORKDIR /app
 RUN apt-get update && apt-get install -y --no-install-recommends gcc libpq5 \
     && rm -rf /var/lib/apt/lists/*
+# The locked runtime dependencies, PostgreSQL's driver (the postgresql extra) included, hash-checked
+# and in a layer of their own (a code change does not reinstall them); refresh: bash .ci/run lock
+COPY requirements.lock ./
+RUN pip install --no-cache-dir -r requirements.lock
 COPY pyproject.toml README.md ./
 COPY solver ./solver
 COPY service ./service
 COPY worker ./worker
-RUN pip install --no-cache-dir .
+# the project itself, nothing resolved again; then check the lock covered its requirements
+RUN pip install --no-cache-dir --no-deps . && pip check && python -c "import psycopg"
 RUN useradd --create-home hypodyn
 USER hypodyn
 EXPOSE 8000

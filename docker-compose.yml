@@ -2,6 +2,8 @@
 # sweeps), Redis as the broker, PostgreSQL as the database of record, Flower for the queues.
 #   docker compose up --scale worker-sweeps=4
 # The same topology runs as plain processes in tests/e2e (no Docker engine on CI machines).
+# The image (Dockerfile) installs requirements.lock: the runtime dependencies with the postgresql
+# extra (psycopg), the driver of HYPODYN_DATABASE_URL below.
 x-hypodyn-env: &hypodyn-env
   HYPODYN_DATABASE_URL: postgresql://hypodyn:hypodyn@postgres:5432/hypodyn
   HYPODYN_BROKER_URL: redis://redis:6379/0

@@ -7,6 +7,7 @@ pool. Setting ``HYPODYN_BROKER_URL`` (Redis) switches run execution to Celery wo
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 from typing import Literal
 
@@ -41,6 +42,9 @@ class Settings(BaseSettings):
             url = "postgresql+psycopg://" + url.removeprefix("postgresql://")
         if not url.startswith(("sqlite", "postgresql+psycopg://")):
             raise ValueError("database_url must be sqlite:///… or postgresql://…")
+        if url.startswith("postgresql") and importlib.util.find_spec("psycopg") is None:
+            raise ValueError("a PostgreSQL database needs its driver, psycopg: "
+                             "python -m pip install 'hypodyn[postgresql]'")
         return SecretStr(url)
 
     @property
