@@ -22,9 +22,11 @@ import re
 import types
 import typing
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any, Literal, Union
 
 from pydantic import BaseModel, ValidationError
+from pydantic_core import ErrorDetails
 
 from solver.design import Design
 from solver.errors import SolverInputError
@@ -129,50 +131,114 @@ def field_kind(path: str) -> Literal["float", "int"]:
 # --------------------------------------------------------------------------------------------
 
 
-def _replaced(node: Any, parts: Sequence[str | int], value: Any, path: str, depth: int) -> Any:
-    """``node`` with the value at ``parts`` replaced (models validated again on the way up;
-    :class:`_Invalid` carries the first model that rejects its new content)."""
-    token = parts[0]
-    last = len(parts) == 1
-    where = path if last else join(tokens(path)[: depth + 1])
-    if isinstance(token, str):
-        if not isinstance(node, BaseModel):
-            raise FieldPathError(path, f"the design has no {where!r} block to vary")
-        child = getattr(node, token)
-        if child is None and not last:
-            raise FieldPathError(path, f"the design has no {where!r} block to vary")
-        new = value if last else _replaced(child, parts[1:], value, path, depth + 1)
-        fields = {**node.__dict__, token: new}
-        try:
-            return type(node).model_validate(fields)
-        except ValidationError as err:
-            raise _Invalid(tokens(path)[:depth], err) from None
-    if not isinstance(node, tuple) or token >= len(node):
-        size = len(node) if isinstance(node, tuple) else 0
-        raise FieldPathError(path, f"the design's {join(tokens(path)[:depth])!r} has {size} "
-                                   f"entries, index {token} is out of range")
-    item = value if last else _replaced(node[token], parts[1:], value, path, depth + 1)
-    return (*node[:token], item, *node[token + 1:])
+@dataclass(frozen=True)
+class _Leaf:
+    """A value to set, and the parameter path that sets it."""
+
+    value: ParameterValue
+    path: str
+
+
+#: The parameters as a tree: field name or index → a subtree, or the leaf value to set.
+_Tree = dict[str | int, "_Tree | _Leaf"]
+
+
+def _tree(parameters: Mapping[str, ParameterValue]) -> _Tree:
+    root: _Tree = {}
+    for path, value in parameters.items():
+        parts = tokens(path)
+        node = root
+        for token in parts[:-1]:
+            child = node.setdefault(token, {})
+            assert isinstance(child, dict)  # field_kind admits only leaves that are numbers
+            node = child
+        node[parts[-1]] = _Leaf(value, path)
+    return root
+
+
+def _first_path(tree: _Tree) -> str:
+    """The first parameter path under ``tree`` (the one an error of the subtree names)."""
+    sub = next(iter(tree.values()))
+    return sub.path if isinstance(sub, _Leaf) else _first_path(sub)
 
 
 class _Invalid(Exception):
-    """A model along a path rejected its new content: where it sits, and pydantic's error."""
+    """Models along the paths rejected their new content: where each sits, and its error."""
 
-    def __init__(self, where: Sequence[str | int], error: ValidationError) -> None:
-        self.where, self.error = where, error
+    def __init__(self, failures: list[tuple[Sequence[str | int], list[ErrorDetails]]]) -> None:
+        self.failures = failures
 
     def lines(self) -> list[str]:
         """``field.path: reason`` per problem, paths from the design's root (as
         :func:`~solver.design.format_validation_error` writes them for a whole design)."""
         out = []
-        for e in self.error.errors():
-            loc = [str(p) for p in (*self.where, *e["loc"]) if not str(p).startswith("tuple[")]
-            out.append(f"{'.'.join(loc) or '(root)'}: {e['msg']}")
+        for where, errors in self.failures:
+            for e in errors:
+                loc = [str(p) for p in (*where, *e["loc"]) if not str(p).startswith("tuple[")]
+                out.append(f"{'.'.join(loc) or '(root)'}: {e['msg']}")
         return out
 
 
+def _rebuilt(node: Any, tree: _Tree, where: list[str | int]) -> Any:
+    """``node`` (at ``where`` in the design) with every value of ``tree`` set: each changed
+    model is validated once, after all its changed descendants, so a rule across fields sees
+    every new value of a run together. Raises :class:`_Invalid` with every model that rejects
+    its content (siblings included), :class:`FieldPathError` for a path the design cannot
+    take."""
+    failures: list[tuple[Sequence[str | int], list[ErrorDetails]]] = []
+    if isinstance(node, tuple):
+        items = list(node)
+        for index, sub in tree.items():
+            if not isinstance(index, int) or index >= len(items):
+                path = sub.path if isinstance(sub, _Leaf) else _first_path(sub)
+                raise FieldPathError(path, f"the design's {join(where)!r} has {len(items)} "
+                                           f"entries, index {index} is out of range")
+            try:
+                items[index] = (sub.value if isinstance(sub, _Leaf)
+                                else _rebuilt(items[index], sub, [*where, index]))
+            except _Invalid as bad:
+                failures += bad.failures
+        if failures:
+            raise _Invalid(failures)
+        return tuple(items)
+    updates: dict[str, Any] = {}
+    for token, sub in tree.items():
+        path = sub.path if isinstance(sub, _Leaf) else _first_path(sub)
+        if not isinstance(node, BaseModel) or not isinstance(token, str):
+            here = path if isinstance(sub, _Leaf) else join([*where, token])
+            raise FieldPathError(path, f"the design has no {here!r} block to vary")
+        if isinstance(sub, _Leaf):
+            updates[token] = sub.value
+            continue
+        child = getattr(node, token)
+        if child is None:
+            raise FieldPathError(path, f"the design has no {join([*where, token])!r} block "
+                                       "to vary")
+        try:
+            updates[token] = _rebuilt(child, sub, [*where, token])
+        except _Invalid as bad:
+            failures += bad.failures
+    try:
+        # with a child rejected, its old value stands in, so that the other new values of
+        # this model are still checked (and only their own field errors are reported)
+        rebuilt = type(node).model_validate({**node.__dict__, **updates})
+    except ValidationError as err:
+        if not failures:
+            raise _Invalid([(where, err.errors())]) from None
+        leaves = {t for t, sub in tree.items() if isinstance(sub, _Leaf)}
+        own = [e for e in err.errors() if e["loc"] and e["loc"][0] in leaves]
+        if own:
+            failures.append((where, own))
+        raise _Invalid(failures) from None
+    if failures:
+        raise _Invalid(failures)
+    return rebuilt
+
+
 def with_parameters(design: Design, parameters: Mapping[str, ParameterValue]) -> Design:
-    """The variant of ``design`` with ``parameters`` (field path → value) set.
+    """The variant of ``design`` with ``parameters`` (field path → value) set, validated as a
+    whole: a rule across fields (``teeth.gear ≥ teeth.pinion``, an orthonormal frame, a
+    symmetric support matrix) sees all of the run's values at once, whatever their order.
 
     Raises
     ------
@@ -182,13 +248,10 @@ def with_parameters(design: Design, parameters: Mapping[str, ParameterValue]) ->
         If the variant is not a valid design; the message lists every invalid field as
         ``path: reason`` (``(root)`` for a rule across fields), like :func:`parse_design`.
     """
-    variant: Design = design
-    problems: list[str] = []
-    for path, value in parameters.items():
-        try:
-            variant = _replaced(variant, tokens(path), value, path, 0)
-        except _Invalid as bad:
-            problems += bad.lines()
-    if problems:
-        raise SolverInputError("invalid design:\n" + "\n".join(problems))
+    if not parameters:
+        return design
+    try:
+        variant: Design = _rebuilt(design, _tree(parameters), [])
+    except _Invalid as bad:
+        raise SolverInputError("invalid design:\n" + "\n".join(bad.lines())) from None
     return variant

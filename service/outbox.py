@@ -152,8 +152,8 @@ def _dispatch_batch(settings: Settings, transport: Transport) -> tuple[int, bool
             if route is None:
                 log.error("outbox %s: unknown task %r, dropped", row.id, row.task)
             else:
-                kwargs = {k: v for k, v in row.payload.items() if k != "attempt"}
                 try:
+                    kwargs = {k: v for k, v in row.payload.items() if k != "attempt"}
                     transport.send(row.task, kwargs, task_id=route.task_id(row.payload),
                                    queue=route.queue, attempt=int(row.payload["attempt"]))
                 except Exception:

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from sqlalchemy import delete, insert, select
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
 from service.db import models
@@ -155,6 +156,8 @@ def execute_durability(settings: Settings, analysis_id: str | uuid.UUID,
         try:
             with Heartbeat(settings, models.DurabilityAnalysis, aid, claim.token):
                 result = compute_durability(load_inputs(settings, claim))
+        except OperationalError:  # reading the inputs met a database outage: not the job's
+            raise                 # fault, the executor retries the message (worker.jobs)
         except MemoryError:
             _fail(session, claim, AnalysisState.failed_resource, "out of memory")
             return AnalysisState.failed_resource

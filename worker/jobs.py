@@ -79,5 +79,6 @@ def run_job(settings: Settings, task: str, kwargs: dict[str, Any], attempt: int 
 
 def retry_delay(retries: int) -> float:
     """Seconds before retry number ``retries`` (0-based) of a message: 1, 2, 4, … capped at
-    :data:`RETRY_BACKOFF_MAX_S`."""
-    return float(min(RETRY_BACKOFF_MAX_S, 2.0 ** retries))
+    :data:`RETRY_BACKOFF_MAX_S` (the exponent is capped too: no overflow, however long an
+    outage lasts)."""
+    return float(min(RETRY_BACKOFF_MAX_S, 2.0 ** min(retries, 16)))

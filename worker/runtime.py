@@ -5,7 +5,7 @@
 
 from __future__ import annotations
 
-from service.outbox import set_transport
+from service.outbox import clear_transport, current_transport, set_transport
 from service.settings import Settings
 
 
@@ -27,6 +27,9 @@ class Runtime:
         from worker.embedded import stop_embedded_pool
 
         stop_embedded_pool()
+        transport = current_transport()
+        if transport is not None:
+            clear_transport(transport)
 
     def run_celery_worker(self, argv: list[str]) -> None:
         from worker.celery_app import app

@@ -38,7 +38,7 @@ from service.durability.request import (
 from service.lifecycle import AnalysisScope, AnalysisState, RunState, StudyState
 from service.outbox import enqueue_durability
 from service.studies import variant_of
-from service.study_spec import StudySpec
+from service.study_spec import StudySpec, StudySpecError
 from solver.design import Design, parse_design
 from solver.durability import pair_class_order
 
@@ -105,6 +105,16 @@ def recorded_torque(run: models.Run) -> float:
     raise DurabilityConflict(f"run {run.index} recorded no pinion torque")
 
 
+def _design_of(base: Design, run: models.Run) -> Design:
+    """The design ``run`` was computed for; DurabilityConflict if it is no longer valid (a
+    rule of the design model changed since the run was submitted)."""
+    try:
+        return variant_of(base, run.parameters, run_index=run.index)
+    except StudySpecError as exc:
+        raise DurabilityConflict(f"run {run.index}: its design variant is not valid any more: "
+                                 f"{exc.msg}") from None
+
+
 @dataclass(frozen=True, eq=False)
 class Target:
     """What an analysis reads: the study (and its parsed spec), the runs and their design."""
@@ -136,7 +146,7 @@ def analysis_target(session: Session, study: models.Study, run: models.Run | Non
     if run is not None:
         if run.state != RunState.succeeded:
             raise DurabilityConflict(f"run is {run.state}: durability needs a succeeded run")
-        return Target(study, spec, [run], variant_of(base, run.parameters), "run")
+        return Target(study, spec, [run], _design_of(base, run), "run")
     if study.state != StudyState.completed:
         raise DurabilityConflict(f"study is {study.state}: a study analysis needs every run "
                                  "succeeded (analyse single runs with /runs/{id}/durability)")
@@ -150,7 +160,7 @@ def analysis_target(session: Session, study: models.Study, run: models.Run | Non
             f"the study's runs vary {', '.join(varied)} besides the torque: a study analysis "
             "combines the runs of one design at several torques; analyse each run instead "
             "(/runs/{id}/durability)")
-    return Target(study, spec, runs, variant_of(base, runs[0].parameters), "study")
+    return Target(study, spec, runs, _design_of(base, runs[0]), "study")
 
 
 def point_refs(session: Session, target: Target) -> list[PointRef]:

@@ -1,8 +1,12 @@
 """Alembic environment: the database and metadata come from Settings and the ORM models.
 
 SQLite runs in batch mode (``render_as_batch``), since it cannot ALTER most constraints in
-place. Concurrent upgrades (a server and workers starting together) serialise: on PostgreSQL
-through a transaction-scoped advisory lock, on SQLite through ``BEGIN IMMEDIATE``.
+place. A batch operation rebuilds a table (copy, ``DROP TABLE``, rename); with foreign keys
+enforced, that ``DROP TABLE`` would delete the rows of every table that references it through
+``ON DELETE CASCADE``, so on SQLite foreign keys are off while migrating, checked with
+``PRAGMA foreign_key_check`` before the commit, and on again afterwards. Concurrent upgrades (a
+server and workers starting together) serialise: on PostgreSQL through a transaction-scoped
+advisory lock, on SQLite through ``BEGIN IMMEDIATE``.
 """
 
 from __future__ import annotations
@@ -40,13 +44,29 @@ def run_migrations_online() -> None:
     if sqlite:
         engine = engine.execution_options(sqlite_begin="IMMEDIATE")
     with engine.connect() as connection:
-        context.configure(connection=connection, target_metadata=target_metadata,
-                          render_as_batch=sqlite, compare_type=True)
-        with context.begin_transaction():
-            if not sqlite:
-                connection.execute(text("SELECT pg_advisory_xact_lock(:k)"),
-                                   {"k": ADVISORY_LOCK_KEY})
-            context.run_migrations()
+        if sqlite:  # outside any transaction, where the pragma takes effect
+            connection.connection.driver_connection.execute(  # type: ignore[union-attr]
+                "PRAGMA foreign_keys=OFF")
+        try:
+            context.configure(connection=connection, target_metadata=target_metadata,
+                              render_as_batch=sqlite, compare_type=True)
+            with context.begin_transaction():
+                if sqlite:
+                    broken = connection.execute(text("PRAGMA foreign_key_check")).all()
+                    if broken:
+                        raise RuntimeError(f"foreign keys broken before migrating: {broken[:5]}")
+                else:
+                    connection.execute(text("SELECT pg_advisory_xact_lock(:k)"),
+                                       {"k": ADVISORY_LOCK_KEY})
+                context.run_migrations()
+                if sqlite:
+                    broken = connection.execute(text("PRAGMA foreign_key_check")).all()
+                    if broken:
+                        raise RuntimeError(f"a migration broke foreign keys: {broken[:5]}")
+        finally:
+            if sqlite:
+                connection.connection.driver_connection.execute(  # type: ignore[union-attr]
+                    "PRAGMA foreign_keys=ON")
 
 
 if context.is_offline_mode():
