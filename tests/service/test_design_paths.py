@@ -73,4 +73,8 @@ def test_paths_the_design_cannot_take_name_the_block() -> None:
     assert err.value.path == "supports.pinion.stiffness[7]"
     assert err.value.msg == ("the design's 'supports.pinion.stiffness' has 5 entries, index 7 "
                              "is out of range")
-    assert with_parameters(reference_design(), {}) is not None
+
+
+def test_no_parameters_is_the_design_itself() -> None:
+    design = reference_design()
+    assert with_parameters(design, {}) is design
