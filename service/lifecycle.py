@@ -6,9 +6,12 @@ one protocol moves both:
 * :func:`take_lease` — a worker claims the job: a fresh lease token, ``running``, a heartbeat;
   the first claim counts attempt 1;
 * :func:`holds_lease` — only the holder of the current token may commit results;
-* :func:`requeue` — after a lost worker (a redelivered message whose lease is still held, or
-  a silent heartbeat): attempts and generation + 1, lease dropped, or the end past
-  ``max_attempts``;
+* :func:`requeue` — after a lost worker (a redelivered message whose lease is held by a dead
+  or silent worker, or a silent heartbeat): attempts and generation + 1, lease dropped, or
+  the end past ``max_attempts``;
+* :func:`redispatch` — a new message that is nobody's fault (the broker lost the message, a
+  worker let go of its lease when its broker connection dropped): generation + 1, lease
+  dropped, attempts unchanged;
 * :func:`end_job` — a terminal state, lease released.
 
 Policies shared by both kinds: a worker that ran out of memory ends the job
@@ -32,7 +35,6 @@ State machines::
 from __future__ import annotations
 
 import uuid
-from datetime import UTC, datetime
 from enum import StrEnum
 from typing import Literal
 
@@ -40,6 +42,7 @@ from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from service.db import models
+from service.db.models import utcnow
 from service.outbox import enqueue_chunk
 
 
@@ -92,13 +95,6 @@ if not RUNNING == RunState.running.value == AnalysisState.running.value:  # prag
     raise RuntimeError("runs and analyses must call a leased job by the same state")
 
 
-def utcnow() -> datetime:
-    return datetime.now(UTC)
-
-
-def aware(t: datetime | None) -> datetime | None:
-    """``t`` as an aware UTC datetime (SQLite returns naive ones)."""
-    return t.replace(tzinfo=UTC) if t is not None and t.tzinfo is None else t
 
 
 # --------------------------------------------------------------------------------------------
@@ -135,6 +131,16 @@ def requeue(job: models.LeasedJob, reason: str, max_attempts: int) -> bool:
     job.heartbeat_at = utcnow()
     job.error = reason
     return True
+
+
+def redispatch(job: models.LeasedJob, reason: str) -> None:
+    """A new dispatch that is not the job's fault (its message was lost, or its worker let go
+    of the lease): generation + 1, so older copies of the message become stale; lease dropped,
+    heartbeat reset, attempts unchanged. The caller queues the new message."""
+    job.lease = None
+    job.generation += 1
+    job.heartbeat_at = utcnow()
+    job.error = reason
 
 
 def attempts_exhausted(job: models.LeasedJob, reason: str, max_attempts: int) -> str:
@@ -240,29 +246,35 @@ def run_state_counts(session: Session, study_id: uuid.UUID) -> dict[str, int]:
 def study_progress(session: Session, study: models.Study) -> dict[str, int]:
     """Runs per state (every state, zeros included) and points and chunks done / total."""
     progress = {state.value: 0 for state in RunState}
-    progress.update(run_state_counts(session, study.id))
-    sums = session.execute(select(
-        func.coalesce(func.sum(models.Run.points_done), 0),
-        func.coalesce(func.sum(models.Run.points_total), 0),
-        func.coalesce(func.sum(models.Run.chunks_done), 0),
-        func.coalesce(func.sum(models.Run.chunks_total), 0),
-    ).where(models.Run.study_id == study.id)).one()
-    progress["points_done"], progress["points_total"] = int(sums[0]), int(sums[1])
-    progress["chunks_done"], progress["chunks_total"] = int(sums[2]), int(sums[3])
+    sums = ["points_done", "points_total", "chunks_done", "chunks_total"]
+    progress.update(dict.fromkeys(sums, 0))
+    run = models.Run
+    rows = session.execute(select(  # one grouped query: the status route is the hottest
+        run.state, func.count(), func.sum(run.points_done), func.sum(run.points_total),
+        func.sum(run.chunks_done), func.sum(run.chunks_total),
+    ).where(run.study_id == study.id).group_by(run.state)).all()
+    for state, n, *totals in rows:
+        progress[state] = int(n)
+        for name, value in zip(sums, totals, strict=True):
+            progress[name] += int(value or 0)
     progress["runs_total"] = study.n_runs
     return progress
 
 
 def cancel_study(session: Session, study: models.Study) -> None:
-    """Request cancellation: queued runs become cancelled now, running runs stop at their next
-    chunk boundary; the study is cancelled once no run is live. Flushes, never commits."""
+    """Request cancellation: runs no worker holds (queued, or between two chunks) become
+    cancelled now, whatever the broker still holds for them (their messages are skipped);
+    runs a worker computes stop when their chunk commits (or, if that worker is lost, when
+    the reaper finds them). The study is cancelled once no run is live. Flushes, never
+    commits."""
     locked = lock_study(session, study.id)
     if locked is None or locked.state in TERMINAL_STUDY_STATES:
         return
     locked.cancel_requested = True
     session.execute(update(models.Run).where(
-        models.Run.study_id == locked.id, models.Run.state == RunState.queued,
-    ).values(state=RunState.cancelled, finished_at=utcnow()).execution_options(
+        models.Run.study_id == locked.id, models.Run.state.in_(LIVE_RUN_STATES),
+        models.Run.lease.is_(None),
+    ).values(state=RunState.cancelled, finished_at=utcnow(), lease=None).execution_options(
         synchronize_session=False))
     settle_study(session, locked)
     session.flush()
@@ -270,21 +282,27 @@ def cancel_study(session: Session, study: models.Study) -> None:
 
 def resubmit_failed(session: Session, study: models.Study) -> int:
     """Queue the failed and failed_resource runs again (attempts reset, resuming from their
-    checkpoints, a new generation) with new outbox messages; the study runs again. A study
-    whose cancellation was requested is left alone (0). Flushes, never commits."""
+    checkpoints, a new generation) with new outbox messages, and send the live runs no worker
+    holds a new message too (a lost message must not make a study unrecoverable; older
+    copies become stale); the study runs again. A study whose cancellation was requested is
+    left alone (0). The number of runs sent. Flushes, never commits."""
     locked = lock_study(session, study.id)
     if locked is None or locked.cancel_requested:
         return 0
     runs = session.scalars(select(models.Run).where(
         models.Run.study_id == locked.id,
-        models.Run.state.in_((RunState.failed, RunState.failed_resource)),
+        models.Run.state.in_((RunState.failed, RunState.failed_resource))
+        | (models.Run.state.in_(LIVE_RUN_STATES) & models.Run.lease.is_(None)),
     ).order_by(models.Run.index).with_for_update().execution_options(
         populate_existing=True)).all()
     for run in runs:
-        run.lease, run.generation = None, run.generation + 1
-        run.state, run.attempts, run.error, run.finished_at = RunState.queued, 0, "", None
+        if run.state in LIVE_RUN_STATES:
+            redispatch(run, "resubmitted")
+        else:
+            run.lease, run.generation = None, run.generation + 1
+            run.state, run.attempts, run.error, run.finished_at = RunState.queued, 0, "", None
         enqueue_chunk(session, run, run.chunks_done)
-    if runs:
+    if runs and locked.state in TERMINAL_STUDY_STATES:
         locked.state, locked.finished = StudyState.running, None
     session.flush()
     return len(runs)

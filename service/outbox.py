@@ -3,8 +3,12 @@
 Work is written as :class:`~service.db.models.OutboxMessage` rows in the same transaction as
 the jobs it concerns (:func:`enqueue`); :func:`dispatch_pending` sends them *after* that
 commit, so a message never names a row that was rolled back and a committed job always has
-its message (docs/reliability.md §2.1). A row is sent once; rows nobody
-could send (no transport, broker down) are sent by the next reaper pass.
+its message (docs/reliability.md §2.1). Rows nobody could send (no transport, broker down)
+are sent by the next reaper pass. A worker's claim acknowledges the row of the message it
+received (:func:`acknowledge`); a row dispatched but never acknowledged whose message the
+transport no longer holds (:meth:`Transport.in_flight`) was lost, and the reaper sends its job
+again (``worker.reaper``). Dispatched rows are deleted after ``outbox_retention_s``
+(:func:`prune_dispatched`).
 
 Sending goes through a :class:`Transport` that the process *registers*: the embedded pool
 (in-process threads) or the Celery producer (a broker). The service never imports either;
@@ -23,12 +27,14 @@ import logging
 import threading
 import uuid
 from dataclasses import dataclass
+from datetime import datetime
 from typing import Any, Protocol
 
-from sqlalchemy import select
+from sqlalchemy import delete, select, update
 from sqlalchemy.orm import Session
 
 from service.db import models
+from service.db.models import aware, utcnow
 from service.db.session import write_session
 from service.settings import Settings
 
@@ -78,9 +84,54 @@ def enqueue(session: Session, task: str, payload: dict[str, Any]) -> models.Outb
     """Add a message for ``task`` (sent by :func:`dispatch_pending` after the commit)."""
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r} (known: {', '.join(TASKS)})")
-    message = models.OutboxMessage(task=task, payload=payload)
+    message = models.OutboxMessage(task=task, payload=payload,
+                                   task_id=TASKS[task].task_id(payload))
     session.add(message)
     return message
+
+
+def chunk_task_id(run_id: uuid.UUID, chunk: int, generation: int) -> str:
+    """The task id of the message of chunk ``chunk`` of a run at its ``generation``."""
+    return TASKS[RUN_CHUNK_TASK].task_id(
+        {"run_id": run_id, "chunk": chunk, "attempt": generation})
+
+
+def durability_task_id(analysis_id: uuid.UUID, generation: int) -> str:
+    """The task id of the message of a durability analysis at its ``generation``."""
+    return TASKS[DURABILITY_TASK].task_id({"analysis_id": analysis_id, "attempt": generation})
+
+
+def acknowledge(session: Session, task_id: str | None) -> None:
+    """Record that a worker received the message ``task_id`` (whatever its claim decides);
+    in the claim's transaction."""
+    if task_id:
+        session.execute(update(models.OutboxMessage).where(
+            models.OutboxMessage.task_id == task_id, models.OutboxMessage.acked_at.is_(None),
+        ).values(acked_at=utcnow()).execution_options(synchronize_session=False))
+
+
+def unacknowledged(session: Session) -> dict[str, datetime | None]:
+    """Task id → dispatch time (None: not sent yet) of every row no claim acknowledged."""
+    rows = session.execute(select(models.OutboxMessage.task_id,
+                                  models.OutboxMessage.dispatched_at).where(
+        models.OutboxMessage.acked_at.is_(None)))
+    found: dict[str, datetime | None] = {}
+    for task_id, dispatched in rows:
+        known = found.get(task_id)
+        if task_id not in found or dispatched is None:
+            found[task_id] = aware(dispatched)
+        elif known is not None and aware(dispatched) > known:  # type: ignore[operator]
+            found[task_id] = aware(dispatched)
+    return found
+
+
+def prune_dispatched(session: Session, before: datetime) -> int:
+    """Delete the rows dispatched before ``before`` (acknowledged or not: the reaper judges a
+    live job by the broker, not by old rows); the number deleted."""
+    result = session.execute(delete(models.OutboxMessage).where(
+        models.OutboxMessage.dispatched_at < before).execution_options(
+        synchronize_session=False))
+    return int(getattr(result, "rowcount", 0) or 0)
 
 
 def enqueue_chunk(session: Session, run: models.Run, chunk: int) -> models.OutboxMessage:
@@ -115,6 +166,10 @@ class Transport(Protocol):
     def send(self, task: str, kwargs: dict[str, Any], *, task_id: str, queue: str,
              attempt: int) -> None:
         """Deliver ``task(**kwargs)``; raise if it could not be handed over."""
+
+    def in_flight(self) -> frozenset[str] | None:
+        """The task ids of every message the transport holds (waiting, reserved or running);
+        None if it cannot tell (the reaper then never takes a message for lost)."""
 
 
 _transport: Transport | None = None

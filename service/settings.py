@@ -26,11 +26,22 @@ class Settings(BaseSettings):
     max_upload_bytes: int = Field(default=50 * 2**20, gt=0, description="LTCA upload limit")
     sweep_chunk_points: int = Field(default=10, gt=0, description="points per sweep task")
     max_attempts: int = Field(default=3, gt=0, description="worker-loss requeues per run")
-    heartbeat_timeout_s: float = Field(default=120.0, gt=0, description="stale running run")
-    reaper_interval_s: float = Field(default=15.0, gt=0)
+    heartbeat_timeout_s: float = Field(
+        default=10.0, gt=0, description="a leased job silent this long lost its worker, s")
+    reaper_interval_s: float = Field(default=2.0, gt=0, description="between reaper passes, s")
+    lost_message_grace_s: float = Field(
+        default=5.0, gt=0, description="a dispatched message the broker no longer holds after "
+                                       "this long was lost and is sent again, s")
+    outbox_retention_s: float = Field(
+        default=3600.0, gt=0, description="dispatched outbox rows are deleted after this, s")
     embedded_workers: int = Field(default=2, gt=0, description="threads of the embedded pool")
     visibility_timeout_s: int = Field(default=3600, gt=0, description="Redis redelivery")
+    chunk_time_limit_s: float = Field(
+        default=3000.0, gt=0, description="soft time limit of one task (a chunk fails past "
+                                          "it; the hard limit is 60 s later)")
     nltv_workers: int = Field(default=1, gt=0, description="threads per sweep task")
+    metrics_token: SecretStr | None = Field(
+        default=None, description="bearer token GET /metrics requires; unset: open like /health")
 
     @field_validator("database_url")
     @classmethod

@@ -17,31 +17,36 @@ import os
 import weakref
 from typing import Any
 
+import redis
 from celery import Celery, bootsteps
 from celery.signals import worker_init, worker_process_init
+from celery.worker import state as worker_state
+from celery.worker.consumer import Consumer
 from kombu.entity import Exchange, Queue
 
 from service.db.session import reset_engines
 from service.outbox import QUEUES, RUN_CHUNK_TASK, TASKS, set_transport
 from service.settings import Settings
-from worker.reaper import reap
+from worker.broker import redis_task_ids
+from worker.heartbeat import worker_id
+from worker.reaper import reap, release_leases
 
 log = logging.getLogger(__name__)
 
-#: Soft and hard task time limits as fractions of the visibility timeout: the soft limit lets a
-#: chunk fail cleanly, the hard one kills it, both before Redis would redeliver it (§4.1).
-SOFT_LIMIT_FRACTION = 0.75
-HARD_LIMIT_FRACTION = 0.9
+#: Seconds between the soft task time limit (the task fails cleanly) and the hard one (its
+#: process is killed). Neither derives from the visibility timeout any more: a chunk that
+#: outlives it is delivered again, and the copy's claim skips it while the holder's
+#: heartbeat is fresh (§2.2).
+HARD_LIMIT_GRACE_S = 60.0
 #: A pool child past this resident size is replaced after its task (numpy fragments memory).
 MAX_MEMORY_PER_CHILD_KIB = 2 * 1024 * 1024
 #: Warm-shutdown grace before a cold shutdown (≈ the orchestrator's SIGTERM grace period).
 SOFT_SHUTDOWN_TIMEOUT_S = 30.0
 
 
-def time_limits(visibility_timeout_s: float) -> tuple[float, float]:
-    """(soft, hard) task time limits, s: soft < hard < visibility timeout."""
-    return (SOFT_LIMIT_FRACTION * visibility_timeout_s,
-            HARD_LIMIT_FRACTION * visibility_timeout_s)
+def time_limits(settings: Settings) -> tuple[float, float]:
+    """(soft, hard) task time limits, s."""
+    return settings.chunk_time_limit_s, settings.chunk_time_limit_s + HARD_LIMIT_GRACE_S
 
 
 _app_settings: weakref.WeakKeyDictionary[Celery, Settings] = weakref.WeakKeyDictionary()
@@ -60,7 +65,7 @@ def app_settings(app: Celery) -> Settings:
 def celery_config(settings: Settings) -> dict[str, Any]:
     """The Celery configuration for ``settings`` (plain data, for inspection and tests)."""
     vt = settings.visibility_timeout_s
-    soft, hard = time_limits(vt)
+    soft, hard = time_limits(settings)
     return {
         # Late ack: a task that was running when its worker died is delivered again. Our jobs
         # are idempotent (lease + unique rows), so a rerun is harmless (§4.1, §4.3).
@@ -76,9 +81,10 @@ def celery_config(settings: Settings) -> dict[str, Any]:
         "task_queues": tuple(_queue(q) for q in QUEUES),
         "task_default_queue": TASKS[RUN_CHUNK_TASK].queue,
         "task_routes": {name: {"queue": route.queue} for name, route in TASKS.items()},
-        # Redis redelivers an unacked message after the visibility timeout; it must exceed
-        # the longest task, in all three places (the shortest wins, §4.1). Abandoned messages
-        # are looked for every tenth of it (kombu's default sweep is every 100 s).
+        # Redis redelivers an unacked message after the visibility timeout, set in all three
+        # places (the shortest wins, §4.1); a copy of a chunk still computed is skipped at its
+        # claim. Abandoned messages are looked for every tenth of it (kombu's default sweep
+        # is every 100 s); the reaper finds a lost worker much sooner (§2.4).
         "broker_transport_options": {"visibility_timeout": vt,
                                      "unacked_restore_interval": max(1, min(60, vt // 10)),
                                      "unacked_restore_throttle": 1},
@@ -91,6 +97,8 @@ def celery_config(settings: Settings) -> dict[str, Any]:
         "worker_cancel_long_running_tasks_on_connection_loss": True,
         "worker_soft_shutdown_timeout": SOFT_SHUTDOWN_TIMEOUT_S,
         "worker_max_memory_per_child": MAX_MEMORY_PER_CHILD_KIB,
+        # ... and a worker that lost its broker connection lets go of its jobs at once (§2.4)
+        "worker_consumer": f"{__name__}:ReleasingConsumer",
         # Our database is the store of record; nobody reads Celery results (§4.5).
         "task_ignore_result": True,
         "result_backend": None,
@@ -99,6 +107,11 @@ def celery_config(settings: Settings) -> dict[str, Any]:
         "accept_content": ["json"],
         "result_accept_content": ["json"],
         "broker_connection_retry_on_startup": True,
+        # Task events (sent, received, started, succeeded, failed), so Flower and
+        # `celery events` show every task; monitoring only, nothing in hypodyn reads them
+        # (docs/operations.md).
+        "worker_send_task_events": True,
+        "task_send_sent_event": True,
         "enable_utc": True,
         "timezone": "UTC",
     }
@@ -120,6 +133,11 @@ class ReaperStep(bootsteps.StartStopStep):
     def start(self, parent: Any) -> None:
         settings = app_settings(parent.app)
         if settings.broker_url is not None:
+            # a worker announces itself with a pass at once: leases held by processes of this
+            # host that are gone (the worker it replaces) are requeued now, nothing else
+            log.info("worker %s starting: reaper every %g s", worker_id(),
+                     settings.reaper_interval_s)
+            reap(settings)
             self._entry = parent.timer.call_repeatedly(settings.reaper_interval_s, reap,
                                                        (settings,))
 
@@ -130,6 +148,36 @@ class ReaperStep(bootsteps.StartStopStep):
 
     def terminate(self, parent: Any) -> None:
         self.stop(parent)
+
+
+def _held_by_this_worker() -> list[tuple[str, dict[str, Any], str]]:
+    """(task name, keyword arguments, worker-id prefix of the pool process) of every hypodyn
+    task this worker runs now."""
+    host = worker_id().partition(":")[0]
+    return [(r.name, dict(r.kwargs or {}), f"{host}:{r.worker_pid}/")
+            for r in tuple(worker_state.active_requests)
+            if r.name in TASKS and r.worker_pid is not None]
+
+
+class ReleasingConsumer(Consumer):
+    """The worker's consumer, which lets go of its jobs when the broker connection drops:
+    Celery then cancels the tasks this worker runs
+    (``worker_cancel_long_running_tasks_on_connection_loss``; their messages cannot be
+    acknowledged any more), and this consumer ``redispatch``es the jobs they held, so they go
+    out again as soon as the broker is back (the reaper sends the outbox), instead of waiting
+    for their holders to be judged lost (§2.4). The tasks are read before Celery cancels
+    them (cancelling forgets them)."""
+
+    def on_connection_error_after_connected(self, exc: Exception) -> None:
+        held = _held_by_this_worker()
+        super().on_connection_error_after_connected(exc)
+        if not held:
+            return
+        try:
+            release_leases(app_settings(self.app), held,
+                           "its worker lost the broker connection")
+        except Exception:  # the reaper's judgement of lost holders remains the backstop
+            log.warning("could not release the leases of %d tasks", len(held), exc_info=True)
 
 
 def make_celery(settings: Settings, *, set_as_current: bool = True) -> Celery:
@@ -158,6 +206,18 @@ class CeleryTransport:
         if pid not in self._apps:
             self._apps[pid] = make_celery(self.settings, set_as_current=False)
         self._apps[pid].send_task(task, kwargs=kwargs, task_id=task_id, queue=queue)
+
+    def in_flight(self) -> frozenset[str] | None:
+        """Task ids the broker holds (queued, or delivered within a heartbeat timeout and
+        unacknowledged); None when it cannot tell (not Redis, or Redis unreachable)."""
+        url = self.settings.broker_url
+        if url is None or not url.startswith(("redis://", "rediss://", "unix://")):
+            return None
+        try:
+            return redis_task_ids(url, QUEUES, self.settings.heartbeat_timeout_s)
+        except redis.RedisError as exc:
+            log.info("broker: cannot list its messages (%s)", exc)
+            return None
 
 
 @worker_init.connect

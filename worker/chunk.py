@@ -1,12 +1,14 @@
 """The run-chunk job: one chunk of one run, in three short transactions around a compute phase
 that holds no database lock.
 
-1. **Claim** (study row locked, then the run row): skip a chunk that is already done, a stale
-   message (its generation is below the run's), a run that is terminal, or a cancelled study.
-   A chunk whose lease is still held was delivered again after its holder died (the broker
-   redelivered it: late acknowledgement, rejection on worker loss, the visibility timeout):
-   that starts a new attempt, or ends the run ``failed_resource`` once ``max_attempts``
-   attempts have started. The claim takes a fresh lease (:func:`service.lifecycle.take_lease`).
+1. **Claim** (study row locked, then the run row): acknowledge the message's outbox row, then
+   skip a chunk that is already done, a stale message (its generation is below the run's), a
+   run that is terminal, or a cancelled study. A chunk whose lease is still held is judged by
+   :func:`worker.heartbeat.verdict_on_held_lease`: the retry of this message after a database
+   outage takes it over (no attempt counted); a copy whose holder is alive is a duplicate and
+   skipped; a holder that is gone (the broker redelivered the message after its worker died)
+   starts a new attempt, or ends the run ``failed_resource`` once ``max_attempts`` attempts
+   have started. The claim takes a fresh lease (:func:`service.lifecycle.take_lease`).
 2. **Compute** the chunk's points (:func:`worker.compute.compute_chunk`), a heartbeat thread
    keeping ``heartbeat_at`` fresh.
 3. **Commit** the chunk's RunPoint rows, tooth histories and the new checkpoint (continuation
@@ -30,6 +32,7 @@ from sqlalchemy.orm import Session
 from service import repository
 from service.db import models
 from service.db.arrays import store_array
+from service.db.models import utcnow
 from service.db.session import write_session
 from service.jsonsafe import json_safe
 from service.lifecycle import (
@@ -41,14 +44,13 @@ from service.lifecycle import (
     requeue_run,
     settle_study,
     take_lease,
-    utcnow,
 )
-from service.outbox import dispatch_pending, enqueue_chunk
+from service.outbox import RUN_CHUNK_TASK, TASKS, acknowledge, dispatch_pending, enqueue_chunk
 from service.settings import Settings
 from service.studies import chunk_plan
 from service.study_spec import StudySpec
 from worker.compute import TOOTH_HISTORY_UNITS, ChunkInput, ChunkResult, PointRow, compute_chunk
-from worker.heartbeat import Heartbeat, worker_id
+from worker.heartbeat import Heartbeat, verdict_on_held_lease, worker_id
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +73,10 @@ def _ltca_text(session: Session, dataset_id: uuid.UUID | None) -> str:
 
 
 def _claim(session: Session, settings: Settings, run_id: uuid.UUID, chunk: int,
-           attempt: int | None) -> tuple[str, Claim | None]:
+           attempt: int | None, retry: bool = False) -> tuple[str, Claim | None]:
+    if attempt is not None:
+        acknowledge(session, TASKS[RUN_CHUNK_TASK].task_id(
+            {"run_id": run_id, "chunk": chunk, "attempt": attempt}))
     locked = lock_run_and_study(session, run_id)
     if locked is None:
         return "skipped: no such run", None
@@ -88,11 +93,15 @@ def _claim(session: Session, settings: Settings, run_id: uuid.UUID, chunk: int,
         end_run(session, study, run, RunState.cancelled)
         return "cancelled", None
     if run.lease is not None:
-        reason = f"chunk {chunk} delivered again after its worker {run.worker} was lost"
-        if not requeue_run(session, study, run, reason, settings.max_attempts):
-            log.warning("run %s: %s; failed_resource", run_id, reason)
-            return "failed_resource", None
-        log.warning("run %s: %s; attempt %d", run_id, reason, run.attempts)
+        verdict = verdict_on_held_lease(run, settings, retry)
+        if verdict == "live_holder":
+            return f"skipped: chunk {chunk} is being computed by {run.worker}", None
+        if verdict == "lost_holder":
+            reason = f"chunk {chunk} delivered again after its worker {run.worker} was lost"
+            if not requeue_run(session, study, run, reason, settings.max_attempts):
+                log.warning("run %s: %s; failed_resource", run_id, reason)
+                return "failed_resource", None
+            log.warning("run %s: %s; attempt %d", run_id, reason, run.attempts)
     token = take_lease(run, worker_id())
     settle_study(session, study)
     spec = StudySpec.model_validate(study.spec)
@@ -214,19 +223,20 @@ def fail_run(settings: Settings, run_id: str | uuid.UUID, exc: BaseException) ->
 
 
 def execute_chunk(settings: Settings, run_id: str | uuid.UUID, chunk: int,
-                  attempt: int | None = None) -> str:
+                  attempt: int | None = None, *, retry: bool = False) -> str:
     """Compute chunk ``chunk`` of run ``run_id`` (idempotent; see the module docstring).
 
     ``attempt`` is the generation the message was sent for (the task id's last part); None
-    skips the staleness check. Returns what happened: ``"done"``, ``"succeeded"``,
-    ``"failed"``, ``"cancelled"``, ``"failed_resource"`` or ``"skipped: …"``. Errors of the
-    computation (bad input, non-convergence, the soft time limit) end the run ``failed`` with
-    the message, a MemoryError ``failed_resource``; database errors propagate (the caller
-    retries them, :mod:`worker.jobs`).
+    skips the staleness check. ``retry``: this message is being retried after a database
+    outage (its earlier execution may hold the lease). Returns what happened: ``"done"``,
+    ``"succeeded"``, ``"failed"``, ``"cancelled"``, ``"failed_resource"`` or ``"skipped: …"``.
+    Errors of the computation (bad input, non-convergence, the soft time limit) end the run
+    ``failed`` with the message, a MemoryError ``failed_resource``; database errors propagate
+    (the caller retries them, :mod:`worker.jobs`).
     """
     run_uuid = uuid.UUID(str(run_id))
     with write_session(settings) as session:  # the task's one session, short transactions
-        outcome, claim = _claim(session, settings, run_uuid, chunk, attempt)
+        outcome, claim = _claim(session, settings, run_uuid, chunk, attempt, retry)
         session.commit()
         if claim is None:
             return outcome

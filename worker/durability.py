@@ -4,9 +4,11 @@ task ``hypodyn.durability`` (queue ``mesh``) and the embedded pool.
 Like a run chunk (:mod:`worker.jobs`), in three phases around a compute phase that holds no
 database lock:
 
-1. **Claim** (the analysis row locked): skip an analysis that has ended, or a stale message
-   (its attempt is below the analysis' generation). A message delivered again while the lease
-   is still held (its worker was lost: late ack, rejected on worker loss) starts a new
+1. **Claim** (the analysis row locked): acknowledge the message's outbox row, then skip an
+   analysis that has ended, or a stale message (its attempt is below the analysis'
+   generation). A message whose lease is still held is judged as a chunk's is
+   (:func:`worker.heartbeat.verdict_on_held_lease`): a retry after a database outage takes it
+   over, a duplicate of a live holder's message is skipped, and a lost holder starts a new
    attempt, or ends the analysis ``failed_resource`` once ``max_attempts`` attempts have
    started. The claim takes a fresh lease (:func:`service.lifecycle.take_lease`).
 2. **Read** the inputs in a read-only session (finished runs do not change) and **compute**
@@ -30,6 +32,7 @@ from sqlalchemy.orm import Session
 
 from service.db import models
 from service.db.arrays import load_array
+from service.db.models import utcnow
 from service.db.session import session_factory, write_session
 from service.durability.request import DurabilityRequest
 from service.durability.targets import analysis_target, point_refs, target_provenance
@@ -41,11 +44,11 @@ from service.lifecycle import (
     lock_analysis,
     requeue_analysis,
     take_lease,
-    utcnow,
 )
+from service.outbox import DURABILITY_TASK, TASKS, acknowledge
 from service.settings import Settings
 from worker.durability_compute import DurabilityInputs, DurabilityOutcome, compute_durability
-from worker.heartbeat import Heartbeat, worker_id
+from worker.heartbeat import Heartbeat, verdict_on_held_lease, worker_id
 
 log = logging.getLogger(__name__)
 
@@ -65,8 +68,11 @@ class AnalysisClaim:
     request: DurabilityRequest
 
 
-def _claim(session: Session, settings: Settings, analysis_id: uuid.UUID, attempt: int | None
-           ) -> tuple[str, AnalysisClaim | None]:
+def _claim(session: Session, settings: Settings, analysis_id: uuid.UUID, attempt: int | None,
+           retry: bool = False) -> tuple[str, AnalysisClaim | None]:
+    if attempt is not None:
+        acknowledge(session, TASKS[DURABILITY_TASK].task_id(
+            {"analysis_id": analysis_id, "attempt": attempt}))
     analysis = lock_analysis(session, analysis_id)
     if analysis is None:
         return "skipped: no such analysis", None
@@ -74,7 +80,11 @@ def _claim(session: Session, settings: Settings, analysis_id: uuid.UUID, attempt
         return f"skipped: analysis is {analysis.state}", None
     if attempt is not None and attempt < analysis.generation:
         return f"skipped: stale message (attempt {attempt} < {analysis.generation})", None
-    if analysis.lease is not None:
+    verdict = (verdict_on_held_lease(analysis, settings, retry)
+               if analysis.lease is not None else "take_over")
+    if verdict == "live_holder":
+        return f"skipped: analysis is being computed by {analysis.worker}", None
+    if verdict == "lost_holder":
         reason = f"delivered again after its worker {analysis.worker} was lost"
         if not requeue_analysis(analysis, reason, settings.max_attempts):
             log.warning("durability %s: %s; failed_resource", analysis_id, reason)
@@ -138,18 +148,19 @@ def _fail(session: Session, claim: AnalysisClaim, state: AnalysisState, error: s
 
 
 def execute_durability(settings: Settings, analysis_id: str | uuid.UUID,
-                       attempt: int | None = None) -> str:
+                       attempt: int | None = None, *, retry: bool = False) -> str:
     """Compute durability analysis ``analysis_id`` (idempotent; see the module docstring).
 
     ``attempt`` is the generation the message was sent for (the task id's last part); None
-    skips the staleness check. Returns ``"succeeded"``, ``"failed"``, ``"failed_resource"``
+    skips the staleness check; ``retry``: the message is retried after a database outage.
+    Returns ``"succeeded"``, ``"failed"``, ``"failed_resource"``
     or ``"skipped: …"``. Input and solver errors end the analysis ``failed`` with the message,
     a MemoryError ``failed_resource``; database errors propagate (the caller retries them,
     :mod:`worker.jobs`).
     """
     aid = uuid.UUID(str(analysis_id))
     with write_session(settings) as session:
-        outcome, claim = _claim(session, settings, aid, attempt)
+        outcome, claim = _claim(session, settings, aid, attempt, retry)
         session.commit()
         if claim is None:
             return outcome

@@ -61,32 +61,54 @@ class EmbeddedPool:
         self.executor = ThreadPoolExecutor(max_workers=settings.embedded_workers,
                                            thread_name_prefix="hypodyn-job")
         self.stop_event = threading.Event()
+        self._in_flight: dict[str, int] = {}  # task id → messages queued or running
+        self._in_flight_lock = threading.Lock()
         self.reaper = threading.Thread(target=reaper_loop, args=(settings, self.stop_event),
                                        name="hypodyn-reaper", daemon=True)
 
     def send(self, task: str, kwargs: dict[str, Any], *, task_id: str, queue: str,
              attempt: int) -> None:
         """Run ``task`` on a job thread (the outbox transport's operation)."""
-        self.submit(task, kwargs, attempt)
+        self.submit(task, kwargs, attempt, task_id=task_id)
+
+    def in_flight(self) -> frozenset[str]:
+        """The task ids of the messages queued or running on the job threads."""
+        with self._in_flight_lock:
+            return frozenset(self._in_flight)
 
     def submit(self, task: str, kwargs: dict[str, Any], attempt: int | None,
-               retries: int = 0) -> Future[str]:
+               retries: int = 0, task_id: str = "") -> Future[str]:
         """Run one message on a job thread; its future outcome."""
-        return self.executor.submit(self._run, task, kwargs, attempt, retries)
-
-    def _run(self, task: str, kwargs: dict[str, Any], attempt: int | None, retries: int) -> str:
+        with self._in_flight_lock:
+            self._in_flight[task_id] = self._in_flight.get(task_id, 0) + 1
         try:
-            return run_job(self.settings, task, kwargs, attempt)
+            return self.executor.submit(self._run, task, kwargs, attempt, retries, task_id)
+        except BaseException:
+            self._done(task_id)
+            raise
+
+    def _done(self, task_id: str) -> None:
+        with self._in_flight_lock:
+            left = self._in_flight.pop(task_id, 1) - 1
+            if left > 0:
+                self._in_flight[task_id] = left
+
+    def _run(self, task: str, kwargs: dict[str, Any], attempt: int | None, retries: int,
+             task_id: str) -> str:
+        try:
+            return run_job(self.settings, task, kwargs, attempt, retry=retries > 0)
         except RETRIED_ERRORS:
             delay = retry_delay(retries)
             log.warning("%s %s: database unavailable, retry %d in %g s", task, kwargs,
                         retries + 1, delay, exc_info=True)
             if not self.stop_event.wait(delay):
                 try:
-                    self.submit(task, kwargs, attempt, retries + 1)
+                    self.submit(task, kwargs, attempt, retries + 1, task_id=task_id)
                 except RuntimeError:  # the pool shut down meanwhile: the next start recovers
                     pass
             return "retrying"
+        finally:
+            self._done(task_id)
 
     def close(self) -> None:
         self.stop_event.set()

@@ -30,34 +30,40 @@ log = logging.getLogger(__name__)
 
 #: The exceptions an executor retries (with backoff, without limit) instead of failing a job.
 RETRIED_ERRORS: tuple[type[Exception], ...] = (OperationalError,)
-#: Longest pause between two retries of a message during a database outage, s.
-RETRY_BACKOFF_MAX_S = 60.0
+#: Longest pause between two retries of a message during a database outage, s: short, so
+#: that the retry reaches its job soon after the database is back (before the reaper's grace
+#: after an outage ends, ``worker.reaper``); a retry that finds the database still down costs
+#: one failed connection.
+RETRY_BACKOFF_MAX_S = 5.0
 
 
 @dataclass(frozen=True)
 class Job:
     """How to run one task's message, and how to record its unexpected failure."""
 
-    execute: Callable[[Settings, dict[str, Any], int | None], str]
+    execute: Callable[[Settings, dict[str, Any], int | None, bool], str]
     fail: Callable[[Settings, dict[str, Any], BaseException], None]
 
 
 #: Every task by name (the names and queues are :data:`service.outbox.TASKS`).
 JOBS: dict[str, Job] = {
     RUN_CHUNK_TASK: Job(
-        execute=lambda s, kw, attempt: execute_chunk(s, kw["run_id"], int(kw["chunk"]),
-                                                     attempt=attempt),
+        execute=lambda s, kw, attempt, retry: execute_chunk(
+            s, kw["run_id"], int(kw["chunk"]), attempt=attempt, retry=retry),
         fail=lambda s, kw, exc: fail_run(s, kw["run_id"], exc)),
     DURABILITY_TASK: Job(
-        execute=lambda s, kw, attempt: execute_durability(s, kw["analysis_id"], attempt=attempt),
+        execute=lambda s, kw, attempt, retry: execute_durability(
+            s, kw["analysis_id"], attempt=attempt, retry=retry),
         fail=lambda s, kw, exc: fail_analysis(s, kw["analysis_id"], exc)),
 }
 if set(JOBS) != set(TASKS):  # pragma: no cover - a programming error
     raise RuntimeError("worker.jobs.JOBS must cover service.outbox.TASKS exactly")
 
 
-def run_job(settings: Settings, task: str, kwargs: dict[str, Any], attempt: int | None) -> str:
+def run_job(settings: Settings, task: str, kwargs: dict[str, Any], attempt: int | None,
+            retry: bool = False) -> str:
     """Run one message of ``task`` (see the module docstring for the policy); its outcome.
+    ``retry``: the message is being run again after a database outage.
 
     Raises
     ------
@@ -66,7 +72,7 @@ def run_job(settings: Settings, task: str, kwargs: dict[str, Any], attempt: int 
     """
     job = JOBS[task]
     try:
-        outcome = job.execute(settings, kwargs, attempt)
+        outcome = job.execute(settings, kwargs, attempt, retry)
     except RETRIED_ERRORS:
         raise
     except Exception as exc:

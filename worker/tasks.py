@@ -19,7 +19,8 @@ from worker.jobs import JOBS, RETRIED_ERRORS, RETRY_BACKOFF_MAX_S, run_job
 
 def _task(name: str) -> Task[Any, str]:
     def run(self: Task[Any, Any], /, **kwargs: Any) -> str:
-        return run_job(app_settings(self.app), name, kwargs, attempt_of(self.request.id))
+        return run_job(app_settings(self.app), name, kwargs, attempt_of(self.request.id),
+                       retry=bool(self.request.retries))
 
     run.__name__ = run.__qualname__ = name.rsplit(".", 1)[-1]
     run.__doc__ = f"The Celery task {name!r} (see worker.jobs)."

@@ -45,6 +45,11 @@ def utcnow() -> datetime:
     return datetime.now(UTC)
 
 
+def aware(t: datetime | None) -> datetime | None:
+    """``t`` as an aware UTC datetime (SQLite returns naive ones)."""
+    return t.replace(tzinfo=UTC) if t is not None and t.tzinfo is None else t
+
+
 class Base(DeclarativeBase):
     metadata = MetaData(naming_convention=NAMING)
     type_annotation_map: ClassVar[dict[Any, Any]] = {dict[str, Any]: JSON, list[Any]: JSON}
@@ -79,14 +84,42 @@ class Project(Base):
 
 
 class Token(Base):
-    """A bearer token of a project, stored as its SHA-256 hex digest, never in clear."""
+    """A bearer token of a project, stored as its SHA-256 hex digest, never in clear.
+
+    ``scope`` is ``read-write`` or ``read-only`` (GET and HEAD only); ``expires_at`` (UTC,
+    None: never) and ``revoked`` end it; ``last_used_at`` is refreshed at most once a minute
+    (``service.auth``).
+    """
 
     __tablename__ = "tokens"
     project_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("projects.id", ondelete="CASCADE"))
     token_hash: Mapped[str] = mapped_column(String(64), unique=True)
     label: Mapped[str] = mapped_column(String(200), default="")
     revoked: Mapped[bool] = mapped_column(Boolean, default=False)
+    scope: Mapped[str] = mapped_column(String(16), default="read-write")
+    expires_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    last_used_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True),
+                                                          nullable=True)
     project: Mapped[Project] = relationship()
+
+
+class IdempotencyRecord(Base):
+    """The answer to a creating POST that carried an ``Idempotency-Key`` (``service.idempotency``).
+
+    One row per project and key: the request's method, path and ``request_hash`` (SHA-256 of
+    method, path, query and canonical body) and the answer given (``status_code``, the JSON
+    ``response``), replayed to a retry of the same request.
+    """
+
+    __tablename__ = "idempotency_records"
+    __table_args__ = (UniqueConstraint("project_id", "key"),)
+    project_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("projects.id", ondelete="CASCADE"))
+    key: Mapped[str] = mapped_column(String(200))
+    method: Mapped[str] = mapped_column(String(8))
+    path: Mapped[str] = mapped_column(String(500))
+    request_hash: Mapped[str] = mapped_column(String(64))
+    status_code: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    response: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
 
 
 class ArrayBlob(Base):
@@ -233,13 +266,23 @@ class ToothHistory(Base):
 
 
 class OutboxMessage(Base):
-    """A task to enqueue once the transaction that wrote it has committed."""
+    """A task to enqueue once the transaction that wrote it has committed.
+
+    ``task_id`` is the deterministic id its message carries (``service.outbox``);
+    ``dispatched_at`` when it was handed to the broker; ``acked_at`` when a worker's claim
+    acknowledged it (whatever the claim decided) or the reaper retired it (its job no longer
+    waits for it). A row dispatched and never acknowledged whose message the broker no longer
+    holds was lost, and the reaper sends its job again (docs/reliability.md §2.4).
+    """
 
     __tablename__ = "outbox"
+    __table_args__ = (Index("ix_outbox_dispatched_at_acked_at", "dispatched_at", "acked_at"),)
     task: Mapped[str] = mapped_column(String(100))
+    task_id: Mapped[str] = mapped_column(String(200), index=True, default="")
     payload: Mapped[dict[str, Any]] = mapped_column(JSON)
     dispatched_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True),
                                                            nullable=True, index=True)
+    acked_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
 
 
 class DurabilityAnalysis(LeasedJob, Base):

@@ -50,12 +50,15 @@ def test_configuration_follows_the_reliability_checklist() -> None:
     assert conf["worker_cancel_long_running_tasks_on_connection_loss"]
     assert conf["task_ignore_result"] and conf["accept_content"] == ["json"]
     assert conf["broker_connection_retry_on_startup"]
+    assert conf["worker_send_task_events"] and conf["task_send_sent_event"]  # Flower sees tasks
     assert conf["worker_max_memory_per_child"] > 0
     for where in (conf["broker_transport_options"], conf["result_backend_transport_options"]):
         assert where["visibility_timeout"] == 600
     assert conf["visibility_timeout"] == 600
-    assert conf["task_soft_time_limit"] < conf["task_time_limit"] < 600
-    assert time_limits(8) == (6.0, 7.2)
+    # the time limits no longer derive from the visibility timeout (a copy of a long chunk
+    # is skipped at its claim): the soft limit is the setting, the hard one 60 s later
+    assert (conf["task_soft_time_limit"], conf["task_time_limit"]) == (3000.0, 3060.0)
+    assert time_limits(settings.model_copy(update={"chunk_time_limit_s": 8.0})) == (8.0, 68.0)
     assert conf["task_routes"] == {"hypodyn.durability": {"queue": "mesh"},
                                    "hypodyn.run_chunk": {"queue": "sweeps"}}
     app = make_celery(settings, set_as_current=False)

@@ -15,10 +15,11 @@ from typing import Any
 import pytest
 
 from service.db import models
+from service.db.models import utcnow
 from service.db.session import session_factory, write_session
 from service.durability.request import DurabilityRequest
 from service.durability.targets import submit_durability
-from service.lifecycle import TERMINAL_ANALYSIS_STATES, lock_analysis, utcnow
+from service.lifecycle import TERMINAL_ANALYSIS_STATES, lock_analysis
 from service.settings import Settings
 from tests.kit.databases import count
 from tests.kit.studies import Submit, torque_study_spec
@@ -73,7 +74,7 @@ def test_duplicate_stale_and_redelivered_messages(db: Settings, submit: Submit) 
 
     # its worker died holding the lease: the reaper queues attempt 2, the old message is stale
     stale = _analysis(db, study_id, **LOST, heartbeat_at=utcnow() - timedelta(hours=1))
-    assert reap_stale_jobs(db) == 1
+    assert reap_stale_jobs(db).reaped == 1
     row = _get(db, stale)
     assert (row.state, row.attempts, row.generation) == ("queued", 2, 2)
     assert "silent" in row.error
@@ -82,13 +83,19 @@ def test_duplicate_stale_and_redelivered_messages(db: Settings, submit: Submit) 
     assert _get(db, stale).attempts == 2
     assert count(db, models.DurabilityDamage, analysis_id=stale) == ROWS
 
-    # delivered again while the lease is held: a new attempt, or failed_resource past
-    # max_attempts (the policy of every leased job)
-    again = _analysis(db, study_id, **LOST, heartbeat_at=utcnow())
+    # delivered again while the lease is held: a copy while its holder beats is skipped;
+    # once the holder is lost, a new attempt, or failed_resource past max_attempts (the
+    # policy of every leased job)
+    beating = _analysis(db, study_id, **LOST, heartbeat_at=utcnow())
+    assert execute_durability(db, beating, attempt=1) == (
+        "skipped: analysis is being computed by gone:1/MainThread")
+    assert _get(db, beating).attempts == 1
+    silent = utcnow() - timedelta(seconds=db.heartbeat_timeout_s + 1)
+    again = _analysis(db, study_id, **LOST, heartbeat_at=silent)
     assert execute_durability(db, again, attempt=1) == "succeeded"
     assert _get(db, again).attempts == 2
     spent = _analysis(db, study_id, **{**LOST, "attempts": db.max_attempts},
-                      heartbeat_at=utcnow())
+                      heartbeat_at=silent)
     assert execute_durability(db, spent, attempt=1) == "failed_resource"
     row = _get(db, spent)
     assert row.state == "failed_resource"

@@ -6,15 +6,17 @@ from __future__ import annotations
 
 import time
 import uuid
+from datetime import timedelta
 
 import numpy as np
 import pytest
 from sqlalchemy import select
 
 from service.db import models
+from service.db.models import utcnow
 from service.db.session import session_factory, write_session
 from service.design_paths import with_parameters
-from service.lifecycle import cancel_study, resubmit_failed, study_progress, utcnow
+from service.lifecycle import cancel_study, resubmit_failed, study_progress
 from service.outbox import dispatch_pending
 from service.settings import Settings
 from service.studies import submit_study
@@ -32,6 +34,7 @@ from tests.kit.waits import assert_exactly_once, wait_for_study
 from worker import chunk as jobs
 from worker.compute import compute_chunk
 from worker.embedded import start_embedded_pool
+from worker.heartbeat import worker_id
 
 pytestmark = pytest.mark.integration
 
@@ -172,11 +175,13 @@ def test_resubmitted_runs_resume_and_complete_the_study(db: Settings, submit: Su
 
 def _as_if_claimed_by_a_dead_worker(settings: Settings, run_id: uuid.UUID,
                                     attempts: int) -> None:
+    """A lease of a worker of another host that stopped beating a heartbeat timeout ago."""
     with write_session(settings) as session:
         run = session.get_one(models.Run, run_id)
         run.lease, run.worker = "dead", "gone:1/MainThread"
         run.state, run.attempts = "running", attempts
-        run.heartbeat_at = run.started_at = utcnow()
+        run.heartbeat_at = run.started_at = (
+            utcnow() - timedelta(seconds=settings.heartbeat_timeout_s + 1))
 
 
 def test_redelivery_of_a_leased_chunk_is_a_new_attempt_then_failed_resource(
@@ -219,7 +224,13 @@ def test_a_chunk_whose_lease_was_taken_over_is_discarded(db: Settings, submit: S
     with write_session(db) as session:
         outcome, slow = jobs._claim(session, db, run.id, 0, 1)
     assert outcome == "claimed" and slow is not None
+    # while the holder beats, a copy of its message is a duplicate and skipped
+    assert jobs.execute_chunk(db, run.id, 0, attempt=1) == (
+        f"skipped: chunk 0 is being computed by {worker_id()}")
     # the slow holder looks dead: the chunk is delivered again and completed by another worker
+    with write_session(db) as session:
+        session.get_one(models.Run, run.id).heartbeat_at = (
+            utcnow() - timedelta(seconds=db.heartbeat_timeout_s + 1))
     assert jobs.execute_chunk(db, run.id, 0, attempt=1) == "succeeded"
     result = compute_chunk(slow.job)
     with write_session(db) as session:

@@ -11,8 +11,8 @@ import pytest
 from sqlalchemy import select
 
 from service.db import models
+from service.db.models import utcnow
 from service.db.session import session_factory, write_session
-from service.lifecycle import utcnow
 from service.settings import Settings
 from tests.kit.databases import count, runs_of
 from tests.kit.studies import Submit, nltv_spec
@@ -52,7 +52,7 @@ def test_a_silent_lease_holder_is_requeued_from_the_checkpoint(db: Settings,
     (run,) = runs_of(settings, study_id)
     assert execute_chunk(settings, run.id, 0, attempt=1) == "done"  # chunk 0 of 2
     _stale(settings, run.id, attempts=1)
-    assert reap_stale_jobs(settings) == 1  # embedded pool not running: nothing dispatched
+    assert reap_stale_jobs(settings).reaped == 1  # embedded pool not running: nothing dispatched
     after = _run(settings, run.id)
     assert (after.state, after.attempts, after.chunks_done) == ("running", 2, 1)
     assert after.lease is None and after.generation == 2
@@ -64,7 +64,7 @@ def test_a_silent_lease_holder_is_requeued_from_the_checkpoint(db: Settings,
     # the submission's and chunk 1's messages (never sent: no pool) are stale now
     assert sorted((m.payload["chunk"], m.payload["attempt"]) for m in queued) == [
         (0, 1), (1, 1), (1, 2)]
-    assert reap_stale_jobs(settings) == 0  # no lease any more: not stale again
+    assert reap_stale_jobs(settings).reaped == 0  # no lease any more: not stale again
     start_embedded_pool(settings)  # drains the outbox; chunk 1 completes the run
     assert wait_for_study(settings, study_id) == "completed"
     assert _run(settings, run.id).attempts == 2
@@ -77,7 +77,7 @@ def test_past_max_attempts_the_run_fails_as_failed_resource(db: Settings,
     study_id = submit(settings, nltv_spec(n_runs=1, n=2), dispatch=False)
     (run,) = runs_of(settings, study_id)
     _stale(settings, run.id, attempts=settings.max_attempts)
-    assert reap_stale_jobs(settings) == 1
+    assert reap_stale_jobs(settings).reaped == 1
     after = _run(settings, run.id)
     assert (after.state, after.attempts) == ("failed_resource", settings.max_attempts)
     assert after.error == (f"worker gone:7/MainThread silent for more than {TIMEOUT_S:g} s in "
@@ -93,13 +93,13 @@ def test_runs_between_chunks_and_fresh_runs_are_not_stale(db: Settings, submit: 
     waiting, fresh = runs_of(settings, study_id)
     _stale(settings, waiting.id, attempts=1, lease=False)  # next chunk waits in the queue
     _stale(settings, fresh.id, attempts=1, age_s=TIMEOUT_S / 5)
-    assert reap_stale_jobs(settings) == 0
+    assert reap_stale_jobs(settings).reaped == 0
     assert {(r.state, r.attempts) for r in runs_of(settings, study_id)} == {("running", 1)}
 
 
 def test_outbox_rows_nobody_sent_are_dispatched(db: Settings, submit: Submit) -> None:
     start_embedded_pool(db)
     study_id = submit(db, nltv_spec(n_runs=2, n=2), dispatch=False)  # the sender "crashed"
-    assert reap_stale_jobs(db) == 0
+    assert reap_stale_jobs(db).reaped == 0
     assert wait_for_study(db, study_id) == "completed"
     assert_exactly_once(db, study_id, points_per_run=2)
