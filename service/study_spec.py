@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from service.design_paths import field_kind
 from service.doe import DOE_METHODS, SpaceKind
+from solver.fields import Integer, Name, Number
 from solver.vocabulary import AnalysisKind, MeshModel, MeshSourceKind, SweepDirection, SweepMode
 
 #: Most runs one study may expand into.
@@ -50,7 +51,7 @@ class MeshSpec(_Spec):
         default=None, description="the LTCA dataset (kind 'ltca' only)")
     model: MeshModel = Field(
         default="multi", description="one mesh interface, or one per tooth pair (ltca, builtin)")
-    torque: float | None = Field(
+    torque: Number | None = Field(
         default=None, gt=0.0,
         description="pinion torque of the mesh synthesis and of the run, N·m; default the "
                     "design variant's operating.pinion_torque")
@@ -67,9 +68,9 @@ class MeshSpec(_Spec):
 class SweepSpec(_Spec):
     """Mesh frequencies, linearly spaced from start_hz to stop_hz."""
 
-    start_hz: float = Field(gt=0.0, description="lowest mesh frequency, Hz")
-    stop_hz: float = Field(gt=0.0, description="highest mesh frequency, Hz")
-    n: int = Field(ge=1, le=MAX_SWEEP_POINTS, description="number of mesh frequencies")
+    start_hz: Number = Field(gt=0.0, description="lowest mesh frequency, Hz")
+    stop_hz: Number = Field(gt=0.0, description="highest mesh frequency, Hz")
+    n: Integer = Field(ge=1, le=MAX_SWEEP_POINTS, description="number of mesh frequencies")
     mode: SweepMode = Field(
         default="independent",
         description="NLTV: every point from the static state, or each from the previous one")
@@ -97,7 +98,7 @@ class AnalysisSpec(_Spec):
         description="natural frequencies, linear frequency response, or nonlinear time-varying "
                     "steady states over a sweep")
     sweep: SweepSpec | None = Field(default=None, description="required for lti and nltv")
-    record_cycles: int = Field(default=32, ge=1, le=1024,
+    record_cycles: Integer = Field(default=32, ge=1, le=1024,
                                description="NLTV: steady-state mesh cycles recorded per point")
     store_tooth_histories: bool = Field(
         default=True, description="NLTV, multi-point mesh: store per-tooth force histories")
@@ -114,8 +115,8 @@ class AnalysisSpec(_Spec):
 class Range(_Spec):
     """Bounds of a sampled parameter (lhs, sobol), in the SI unit of the design field."""
 
-    low: float = Field(description="lower bound, SI unit of the field")
-    high: float = Field(description="upper bound, SI unit of the field")
+    low: Number = Field(description="lower bound, SI unit of the field")
+    high: Number = Field(description="upper bound, SI unit of the field")
 
     @model_validator(mode="after")
     def _ordered(self) -> Range:
@@ -130,14 +131,14 @@ class SpaceSpec(_Spec):
     kind: SpaceKind = Field(
         default="list",
         description="; ".join(f"{m.name}: {m.description}" for m in DOE_METHODS.values()))
-    parameters: dict[str, list[float] | Range] = Field(
+    parameters: dict[str, list[Number] | Range] = Field(
         default_factory=dict,
         description="design field path (e.g. 'supports.pinion.stiffness[0]') → list of values "
                     "(list, grid) or {low, high} (lhs, sobol), in the field's SI unit; "
                     "empty: one run of the design as it is")
-    n: int | None = Field(default=None, ge=1, le=MAX_RUNS,
+    n: Integer | None = Field(default=None, ge=1, le=MAX_RUNS,
                           description="number of samples (lhs, sobol only)")
-    seed: int | None = Field(default=None, ge=0,
+    seed: Integer | None = Field(default=None, ge=0,
                              description="sampler seed (lhs, sobol); default drawn at submission "
                                          "and stored with the study")
 
@@ -191,7 +192,7 @@ class SpaceSpec(_Spec):
 class StudySpec(_Spec):
     """A parameter study: mesh source, analysis and parameter space."""
 
-    name: str = Field(default="", max_length=200, description="free label")
+    name: Name = Field(default="", description="free label")
     mesh: MeshSpec = Field(description="mesh source of every run")
     analysis: AnalysisSpec = Field(description="what every run computes")
     space: SpaceSpec = Field(default_factory=SpaceSpec, description="the runs' parameters")

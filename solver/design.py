@@ -30,16 +30,17 @@ import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from solver.errors import SolverInputError
+from solver.fields import Integer, Name, Note, Number
 
 FloatArray = npt.NDArray[np.float64]
 
 #: Tolerance on unit length and orthogonality of frame axes and of the mesh line of action.
 UNIT_TOLERANCE = 1e-6
 
-Positive = Annotated[float, Field(gt=0.0)]
-NonNegative = Annotated[float, Field(ge=0.0)]
-Vector3 = tuple[float, float, float]
-Ratio = Annotated[float, Field(ge=0.0, lt=1.0, description="damping ratio, dimensionless")]
+Positive = Annotated[Number, Field(gt=0.0)]
+NonNegative = Annotated[Number, Field(ge=0.0)]
+Vector3 = tuple[Number, Number, Number]
+Ratio = Annotated[Number, Field(ge=0.0, lt=1.0, description="damping ratio, dimensionless")]
 
 
 class _Model(BaseModel):
@@ -90,25 +91,25 @@ class Frames(_Model):
 
 
 class Teeth(_Model):
-    pinion: int = Field(ge=5, le=200, description="pinion tooth count N_p")
-    gear: int = Field(ge=5, le=400, description="gear tooth count N_g")
+    pinion: Integer = Field(ge=5, le=200, description="pinion tooth count N_p")
+    gear: Integer = Field(ge=5, le=400, description="gear tooth count N_g")
 
 
 class Geometry(_Model):
     """Blank geometry at the mean point; used by the built-in LTCA, not by the lumped model."""
 
-    shaft_angle_deg: float = Field(gt=0.0, lt=180.0, description="shaft angle Σ, degrees")
-    hypoid_offset: float = Field(ge=0.0, description="hypoid offset E, m (0 = spiral bevel)")
+    shaft_angle_deg: Number = Field(gt=0.0, lt=180.0, description="shaft angle Σ, degrees")
+    hypoid_offset: Number = Field(ge=0.0, description="hypoid offset E, m (0 = spiral bevel)")
     gear_mean_pitch_radius: Positive = Field(description="gear mean pitch radius r_gm, m")
     pinion_mean_pitch_radius: Positive = Field(description="pinion mean pitch radius r_pm, m")
-    gear_pitch_angle_deg: float = Field(gt=0.0, lt=90.0, description="gear pitch angle Γ, deg")
-    gear_mean_spiral_angle_deg: float = Field(
+    gear_pitch_angle_deg: Number = Field(gt=0.0, lt=90.0, description="gear pitch angle Γ, deg")
+    gear_mean_spiral_angle_deg: Number = Field(
         ge=0.0, lt=60.0, description="gear mean spiral angle β_g, degrees"
     )
-    normal_pressure_angle_drive_deg: float = Field(
+    normal_pressure_angle_drive_deg: Number = Field(
         gt=0.0, lt=45.0, description="normal pressure angle of the drive flank, degrees"
     )
-    normal_pressure_angle_coast_deg: float = Field(
+    normal_pressure_angle_coast_deg: Number = Field(
         gt=0.0, lt=45.0, description="normal pressure angle of the coast flank, degrees"
     )
     face_width: Positive = Field(description="gear face width, m")
@@ -139,7 +140,7 @@ class EaseOff(_Model):
 
 class Material(_Model):
     youngs_modulus: Positive = Field(default=2.06e11, description="Young's modulus E, Pa")
-    poisson_ratio: float = Field(default=0.3, gt=0.0, lt=0.5, description="Poisson's ratio")
+    poisson_ratio: Number = Field(default=0.3, gt=0.0, lt=0.5, description="Poisson's ratio")
 
 
 class RigidBody(_Model):
@@ -168,7 +169,7 @@ class Support(_Model):
     column are zero (torsion is carried by the shafts, not by the bearings).
     """
 
-    stiffness: tuple[float, ...] | tuple[tuple[float, ...], ...]
+    stiffness: tuple[Number, ...] | tuple[tuple[Number, ...], ...]
 
     @field_validator("stiffness")
     @classmethod
@@ -246,7 +247,7 @@ class Damping(_Model):
 class MeshConstant(_Model):
     """A single-point mesh with constant parameters, for checks without LTCA data."""
 
-    note: str | None = None
+    note: Note | None = None
     point: Vector3 = Field(description="mesh point in the global frame, m")
     line_of_action: Vector3 = Field(
         description="unit vector along the force on the gear (drive side), global frame"
@@ -272,8 +273,8 @@ class Operating(_Model):
 class Design(_Model):
     """A hypoid gear pair with its supports, driveline and operating point (SI units)."""
 
-    name: str = Field(min_length=1, max_length=200)
-    note: str | None = None
+    name: Name = Field(min_length=1)
+    note: Note | None = None
     teeth: Teeth
     frames: Frames
     geometry: Geometry

@@ -1,21 +1,34 @@
 """Error responses: every 4xx has a ``detail``; 422s list ``{loc, msg}`` problems.
 
 ``loc`` is a dotted path: the field path inside the body (``bodies.pinion.mass``, no ``body``
-prefix), ``query.<name>`` / ``path.<name>`` / ``header.<name>`` for parameters, or a file
-location (``row 12, column nx``) for LTCA uploads.
+prefix), ``query.<name>`` / ``path.<name>`` / ``header.<name>`` for parameters, a file
+location (``row 12, column nx``) for LTCA uploads, or ``body`` for a body that cannot be parsed
+(FastAPI's bare 400 "There was an error parsing the body" becomes that 422, with the reason).
+A database outage is a 503 ``{"detail": DATABASE_UNAVAILABLE}`` with ``Retry-After``
+(:data:`RETRY_AFTER_S` seconds). docs/input-validation.md lists them all.
 """
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterable, Sequence
 from typing import Any
 
 from fastapi import FastAPI, HTTPException, Request, status
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
-from sqlalchemy.exc import IntegrityError
+from fastapi.responses import JSONResponse, Response
+from sqlalchemy.exc import DBAPIError, DisconnectionError, IntegrityError, OperationalError
+from sqlalchemy.exc import TimeoutError as PoolTimeoutError
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.db.arrays import ArrayChecksumError
+
+log = logging.getLogger(__name__)
+
+#: The 503 body while the database cannot be reached, and the Retry-After it sends, seconds.
+DATABASE_UNAVAILABLE = "database unavailable, retry later"
+RETRY_AFTER_S = 5
 
 
 def not_found(resource: str) -> HTTPException:
@@ -66,7 +79,58 @@ async def _checksum_error(_request: Request, exc: Exception) -> JSONResponse:
     return JSONResponse({"detail": str(exc)}, status.HTTP_500_INTERNAL_SERVER_ERROR)
 
 
+def _unparsable(cause: BaseException | None) -> str:
+    """What made a request body unreadable, for the client."""
+    if isinstance(cause, UnicodeDecodeError):
+        return (f"the body is not valid UTF-8: byte {cause.start} "
+                f"(0x{cause.object[cause.start]:02x}) is invalid")
+    if isinstance(cause, RecursionError):
+        return "the JSON body nests arrays and objects too deeply to parse"
+    if cause is None:
+        return "the body could not be parsed"
+    return f"the body could not be parsed: {type(cause).__name__}: {cause}"
+
+
+async def _http_error(request: Request, exc: Exception) -> Response:
+    """Every HTTPException as JSON ``{"detail": ...}``; a 400 (FastAPI's "There was an error
+    parsing the body", Starlette's malformed multipart) becomes a 422 naming the problem."""
+    assert isinstance(exc, StarletteHTTPException)
+    if exc.status_code != status.HTTP_400_BAD_REQUEST:
+        return await http_exception_handler(request, exc)
+    if exc.detail == "There was an error parsing the body":
+        msg = _unparsable(exc.__cause__)
+    else:
+        msg = f"the body could not be parsed: {exc.detail}"
+    return JSONResponse({"detail": [problem("body", msg)]},
+                        status.HTTP_422_UNPROCESSABLE_CONTENT)
+
+
+def database_unavailable(exc: BaseException) -> bool:
+    """Whether ``exc`` means the database cannot be reached now (connection refused or lost,
+    server shutting down, pool exhausted, SQLite busy), rather than a bad statement."""
+    if isinstance(exc, OperationalError | DisconnectionError | PoolTimeoutError):
+        return True
+    return isinstance(exc, DBAPIError) and exc.connection_invalidated
+
+
+def unavailable_response(exc: BaseException) -> JSONResponse:
+    """The 503 ``{"detail": DATABASE_UNAVAILABLE}`` with ``Retry-After: RETRY_AFTER_S``."""
+    log.warning("database unavailable: %s: %s", type(exc).__name__, str(exc).split("\n")[0])
+    return JSONResponse({"detail": DATABASE_UNAVAILABLE}, status.HTTP_503_SERVICE_UNAVAILABLE,
+                        headers={"Retry-After": str(RETRY_AFTER_S)})
+
+
+async def _database_error(_request: Request, exc: Exception) -> JSONResponse:
+    """503 with Retry-After while the database is unreachable; anything else stays a 500."""
+    if not database_unavailable(exc):
+        raise exc
+    return unavailable_response(exc)
+
+
 def register_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(IntegrityError, _integrity_error)
     app.add_exception_handler(ArrayChecksumError, _checksum_error)
+    app.add_exception_handler(StarletteHTTPException, _http_error)
+    for error in (DBAPIError, DisconnectionError, PoolTimeoutError):
+        app.add_exception_handler(error, _database_error)

@@ -1,11 +1,12 @@
-"""A request-body size limit enforced while the body streams in, not after it is read."""
+"""ASGI middleware: a request-body size limit enforced while the body streams in (not after
+it is read), and the 503 of a database outage for what runs outside the routes."""
 
 from __future__ import annotations
 
 from starlette.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.api.errors import too_large
+from service.api.errors import database_unavailable, too_large, unavailable_response
 
 #: Bytes allowed above the upload limit for multipart framing (boundaries, part headers):
 #: the route checks the file itself against the exact limit.
@@ -46,3 +47,31 @@ class BodyLimitMiddleware:
             return message
 
         await self.app(scope, limited_receive, send)
+
+
+class DatabaseOutageMiddleware:
+    """503 ``database unavailable, retry later`` with ``Retry-After`` for a database outage in
+    any middleware inside it (the authentication gate looks the token up before a route runs,
+    outside the app's exception handlers); other errors, and errors after the response has
+    started, pass through unchanged."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        started = False
+
+        async def tracking_send(message: Message) -> None:
+            nonlocal started
+            started = started or message["type"] == "http.response.start"
+            await send(message)
+
+        try:
+            await self.app(scope, receive, tracking_send)
+        except Exception as exc:
+            if started or not database_unavailable(exc):
+                raise
+            await unavailable_response(exc)(scope, receive, send)

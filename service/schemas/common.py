@@ -7,9 +7,42 @@ import uuid
 from datetime import UTC, datetime
 from typing import Annotated, Any, Generic, TypeVar
 
-from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field
+from pydantic import (
+    AfterValidator,
+    AllowInfNan,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    StringConstraints,
+)
+
+from solver.fields import NAME_MAX, NOTE_MAX, VERSION_MAX, WORD_MAX, checked
 
 T = TypeVar("T")
+
+# Query-parameter types (docs/input-validation.md; the rules live in solver.fields): text
+# without control characters and within its column's length, finite floats. A violation is a
+# 422 at ``query.<name>`` (``query.<name>.<i>`` for the i-th of a repeated parameter).
+#: A one-line name in a query (source_tool, ...), at most NAME_MAX characters.
+QueryName = Annotated[str, StringConstraints(max_length=NAME_MAX),
+                       AfterValidator(checked(NAME_MAX))]
+#: A version in a query, at most VERSION_MAX characters.
+QueryVersion = Annotated[str, StringConstraints(max_length=VERSION_MAX),
+                          AfterValidator(checked(VERSION_MAX))]
+#: Free text in a query (notes: tab and line breaks allowed), at most NOTE_MAX characters.
+QueryNote = Annotated[str, StringConstraints(max_length=NOTE_MAX),
+                       AfterValidator(checked(NOTE_MAX, multiline=True))]
+#: A word in a query (a sweep direction, ...), at most WORD_MAX characters.
+QueryWord = Annotated[str, StringConstraints(max_length=WORD_MAX),
+                       AfterValidator(checked(WORD_MAX))]
+#: Longest result filter ``column op value`` in a query, characters.
+FILTER_MAX = 200
+#: One result filter in a query, at most FILTER_MAX characters.
+QueryFilter = Annotated[str, StringConstraints(max_length=FILTER_MAX),
+                         AfterValidator(checked(FILTER_MAX))]
+#: A finite float in a query: ``inf``, ``-inf`` and ``nan`` are refused.
+QueryNumber = Annotated[float, AllowInfNan(False)]
 
 
 def _finite_or_none(value: Any) -> Any:

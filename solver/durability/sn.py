@@ -79,6 +79,11 @@ ISO_EH_MQ_SIGMA_FLIM = 500e6
 ISO_Y_ST = 2.0
 
 
+def _real(value: object) -> bool:
+    """A real number, not a boolean (``True`` is not 1.0 here)."""
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
 def _basquin_slope(static_cycles: float, knee_cycles: float, static_factor: float) -> float:
     """k with σ^k N = const through (N_static, f σ_D) and (N_D, σ_D)."""
     return math.log(knee_cycles / static_cycles) / math.log(static_factor)
@@ -122,20 +127,20 @@ class SNCurve:
             ("knee_cycles", self.knee_cycles),
             ("slope", self.slope),
         ):
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
+            if not (_real(value) and math.isfinite(value) and value > 0.0):
                 raise SolverInputError(f"{field}: must be a finite number > 0, got {value!r}")
         if self.miner not in MINER_VARIANTS:
             raise SolverInputError(
                 f"miner: must be one of {list(MINER_VARIANTS)}, got {self.miner!r}"
             )
         k2 = self.slope_below_knee
-        if k2 is not None and not (isinstance(k2, int | float) and k2 >= self.slope):
+        if k2 is not None and not (_real(k2) and k2 >= self.slope):
             raise SolverInputError(
                 f"slope_below_knee: must be ≥ slope ({self.slope:g}) or inf, got {k2!r}"
             )
         s = self.static_cycles
         if s is not None and not (
-            isinstance(s, int | float) and math.isfinite(s) and 0.0 < s < self.knee_cycles
+            _real(s) and math.isfinite(s) and 0.0 < s < self.knee_cycles
         ):
             raise SolverInputError(
                 f"static_cycles: must be > 0 and below knee_cycles ({self.knee_cycles:g}), "
@@ -206,7 +211,7 @@ class MaterialData:
 
     def __post_init__(self) -> None:
         d = self.critical_damage
-        if not (isinstance(d, int | float) and math.isfinite(d) and d > 0.0):
+        if not (_real(d) and math.isfinite(d) and d > 0.0):
             raise SolverInputError(f"critical_damage: must be a finite number > 0, got {d!r}")
 
     def curve(self, mode: FailureMode) -> SNCurve:

@@ -652,6 +652,8 @@ def _csv_locate(issue: _Issue, index: Sequence[_CsvIndex], meta_rows: Mapping[st
         key = issue.field.replace(".", "_")
         return _At(meta_rows.get(key, 1), key, issue.message)
     ix, at, column = index[issue.load_case], issue.index, _CSV_COLUMN_OF[issue.field]
+    if issue.other is not None:
+        issue = replace(issue, message=issue.worded(f"row {int(ix.rows[issue.other])}"))
     if issue.field.startswith("cells.") and at:
         return _At(int(ix.rows[at[0]]), column, issue.message)
     mask = np.ones(ix.rows.size, dtype=np.bool_)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 from typing import Any
@@ -47,6 +48,11 @@ __all__ = ["dumps_json", "loads_json"]
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
+
+#: Deepest nesting of arrays and objects accepted; the format itself needs 6 (a position).
+MAX_JSON_DEPTH = 16
+#: A JSON string, escapes included (to blank out brackets inside strings).
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
 
 _JSON_TOP_KEYS = (
     "format",
@@ -293,8 +299,12 @@ def loads_json(text: str, design: Design | None = None) -> LtcaData:
         Listing every problem, each located by its JSON path such as
         ``"load_cases[0].cells.normal[17]"`` (``"line L, column C"`` for invalid JSON syntax).
     """
+    text = text.removeprefix("\ufeff")
+    too_deep = _depth_problem(text)
+    if too_deep is not None:
+        raise LtcaFormatError([too_deep])
     try:
-        doc = json.loads(text.removeprefix("\ufeff"), object_pairs_hook=_json_object)
+        doc = json.loads(text, object_pairs_hook=_json_object)
     except json.JSONDecodeError as err:
         location = f"line {err.lineno}, column {err.colno}"
         raise LtcaFormatError([Problem(location, f"invalid JSON: {err.msg}")]) from None
@@ -313,8 +323,31 @@ def loads_json(text: str, design: Design | None = None) -> LtcaData:
     return _make_data(header, built)
 
 
+def _depth_problem(text: str) -> Problem | None:
+    """A problem where arrays and objects nest deeper than MAX_JSON_DEPTH (located at the first
+    bracket too deep), else None; linear time, before the parser could exhaust the stack."""
+    if text.count("[") + text.count("{") <= MAX_JSON_DEPTH:
+        return None
+    blanked = _JSON_STRING.sub(lambda m: " " * len(m.group()), text)
+    chars = np.frombuffer(blanked.encode("utf-32-le"), dtype=np.uint32)
+    steps = np.isin(chars, (ord("["), ord("{"))).astype(np.int64) - np.isin(
+        chars, (ord("]"), ord("}"))
+    )
+    deep = np.flatnonzero(np.cumsum(steps) > MAX_JSON_DEPTH)
+    if deep.size == 0:
+        return None
+    at = int(deep[0])
+    line = text.count("\n", 0, at) + 1
+    column = at - text.rfind("\n", 0, at)
+    return Problem(
+        f"line {line}, column {column}",
+        f"invalid JSON: arrays and objects nested more than {MAX_JSON_DEPTH} levels deep "
+        "(a hypodyn-ltca file needs 6)",
+    )
+
+
 def _json_problems(issues: Sequence[_Issue]) -> list[Problem]:
-    return [Problem(x.path, x.message) for x in issues]
+    return [x.problem() for x in issues]
 
 
 def _json_format_ok(top: Mapping[str, Any], reader: _JsonReader) -> bool:

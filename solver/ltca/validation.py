@@ -3,10 +3,12 @@
 :func:`validate` checks an :class:`~solver.ltca.data.LtcaData` (from an importer, the built-in
 LTCA or a test) and returns every :class:`~solver.errors.Problem` found, located by attribute
 path (``"load_cases[0].cells.normal[17]"``, which is also the JSON path). The checks are the
-rules of the format: positive tooth counts, a named source tool, per cell finite values, a unit
+rules of the format: positive tooth counts, a named source tool, source texts within their
+limits and free of control characters (:mod:`solver.fields`), per cell finite values, a unit
 normal, f ≥ 0 and area ≥ 0, a valid flank code; per load case a uniform roll grid over exactly
-one mesh cycle, existing roll indices and listed pairs, contact cells at every roll angle and for
-every pair, ``te_unloaded`` finite exactly where a pair has cells, Σ f > 0 per roll angle;
+one mesh cycle, existing roll indices and listed pairs, no cell given twice (same roll index,
+pair, flank and position), contact cells at every roll angle and for every pair,
+``te_unloaded`` finite exactly where a pair has cells, Σ f > 0 per roll angle;
 across load cases distinct, non-zero torques in ascending order; and, with a design, the tooth
 counts, the sense of the normals and the plausible range of the positions.
 
@@ -28,6 +30,7 @@ import numpy.typing as npt
 
 from solver.design import Design
 from solver.errors import LtcaFormatError, Problem
+from solver.fields import NAME_MAX, NOTE_MAX, VERSION_MAX, text_problem
 from solver.geometry import rotation_radius_z
 from solver.ltca.data import COAST, DRIVE, ContactCells, LtcaData, LtcaLoadCase, LtcaSource
 
@@ -67,6 +70,8 @@ class _Issue:
     field: str
     load_case: int | None = None
     index: tuple[int, ...] = ()
+    #: Another cell the message refers to as ``{other}`` (a duplicate's first occurrence).
+    other: int | None = None
 
     @property
     def path(self) -> str:
@@ -74,6 +79,16 @@ class _Issue:
         if self.load_case is not None:
             head = f"load_cases[{self.load_case}]" + (f".{self.field}" if self.field else "")
         return (head + "".join(f"[{k}]" for k in self.index)) or "(root)"
+
+    def worded(self, other: str) -> str:
+        """The message with ``other`` (where the other cell is) in place of ``{other}``."""
+        return self.message.replace("{other}", other)
+
+    def problem(self) -> Problem:
+        """The issue as a problem located by attribute path (also the JSON path)."""
+        if self.other is None:
+            return Problem(self.path, self.message)
+        return Problem(self.path, self.worded(replace(self, index=(self.other,)).path))
 
 
 def _flag(mask: npt.ArrayLike, field: str, describe: Callable[[int], str]) -> list[_Issue]:
@@ -119,7 +134,7 @@ def validate(data: LtcaData, design: Design | None = None) -> list[Problem]:
         issues += _tagged(i, _load_case_issues(lc, pitch, design))
     torques = [lc.pinion_torque for lc in data.load_cases]
     issues += _torque_issues(list(enumerate(torques))) + _order_issues(torques)
-    return [Problem(x.path, x.message) for x in issues]
+    return [x.problem() for x in issues]
 
 
 def _pitch(teeth_pinion: int | None) -> float | None:
@@ -141,6 +156,11 @@ def _header_issues(
         issues.append(
             _Issue("no source tool: name the program that produced the data", "source.tool")
         )
+    limits = (("tool", NAME_MAX, False), ("version", VERSION_MAX, False), ("notes", NOTE_MAX, True))
+    for name, limit, multiline in limits:
+        problem = text_problem(getattr(source, name), limit, multiline)
+        if problem is not None:
+            issues.append(_Issue(f"source {name} {problem}", f"source.{name}"))
     return issues
 
 
@@ -155,7 +175,8 @@ def _load_case_issues(lc: LtcaLoadCase, pitch: float | None, design: Design | No
     index_issues = _index_issues(lc)
     if index_issues:
         return issues + index_issues
-    issues += _coverage_issues(lc) + _te_unloaded_issues(lc) + _roll_load_issues(lc)
+    issues += (_duplicate_issues(lc.cells) + _coverage_issues(lc) + _te_unloaded_issues(lc)
+               + _roll_load_issues(lc))
     if design is not None:
         issues += _direction_issues(lc.cells, design) + _position_issues(lc.cells, design)
     return issues
@@ -264,6 +285,28 @@ def _index_issues(lc: LtcaLoadCase) -> list[_Issue]:
         "cells.pair",
         lambda k: f"pair {pair[k]} is not listed in pairs {pairs.tolist()}",
     )
+
+
+def _duplicate_issues(cells: ContactCells) -> list[_Issue]:
+    """No two cells share roll index, pair, flank and position: a repeated cell would add its
+    force twice. Reported at each repetition, naming the first occurrence."""
+    if len(cells) < 2:
+        return []
+    keys = np.column_stack(
+        [cells.roll_index, cells.pair, cells.flank, cells.position]
+    ).astype(np.float64)
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    origin = first[inverse.reshape(-1)]
+    return [
+        _Issue(
+            "duplicate cell: the same roll_index, pair, flank and position as the cell at "
+            "{other}; give each contact cell once",
+            "cells.position",
+            index=(k,),
+            other=int(origin[k]),
+        )
+        for k in np.flatnonzero(origin != np.arange(len(cells))).tolist()
+    ]
 
 
 def _coverage_issues(lc: LtcaLoadCase) -> list[_Issue]:

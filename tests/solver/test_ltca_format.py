@@ -274,7 +274,7 @@ def test_dumps_refuse_invalid_data_with_in_memory_locations() -> None:
 
 
 def test_dumps_csv_refuses_source_text_it_cannot_write_but_json_keeps_it() -> None:
-    data = LtcaData(N_P, N_G, DATA.load_cases, LtcaSource("tool\nname", " v1", "a\n b"))
+    data = LtcaData(N_P, N_G, DATA.load_cases, LtcaSource("tool name ", " v1", "a\n b"))
     with pytest.raises(LtcaFormatError) as info:
         dumps_csv(data)
     assert locations(info.value.problems) == ["source.tool", "source.version", "source.notes"]
@@ -791,3 +791,91 @@ def test_validate_coast_load_case_with_coast_normals() -> None:
     coast = _replace_case(DATA, 0, pinion_torque=-50.0, cells=cells)
     assert validate(coast, DESIGN) == []
     assert_same(loads_json(dumps_json(coast), DESIGN), coast)
+
+
+# -- hostile input: duplicated cells, header text, nesting depth (issue 11) ------------------
+
+DUPLICATE_CELL = ("duplicate cell: the same roll_index, pair, flank and position as the cell at "
+                  "{}; give each contact cell once")
+
+
+def test_csv_duplicated_cell_is_refused_naming_both_rows() -> None:
+    lines = CSV.split("\n")  # row R is lines[R - 1]: row 12 again, as row 15
+    text = "\n".join([*lines[:14], lines[11], *lines[14:]])
+    problems = problems_of(loads_csv, text)
+    assert problems == [Problem("row 15, column x", DUPLICATE_CELL.format("row 12"))]
+
+
+def test_json_duplicated_cell_is_refused_naming_both_cells() -> None:
+    doc = json_doc()
+    cells = _cells(doc, 1)
+    for key in cells:  # cell 7 again, as cell 48
+        cells[key].append(cells[key][7])
+    problems = problems_of(loads_json, json.dumps(doc))
+    assert problems == [Problem("load_cases[1].cells.position[48]",
+                                DUPLICATE_CELL.format("load_cases[1].cells.position[7]"))]
+
+
+def test_validate_reports_duplicated_cells() -> None:
+    cells = DATA.load_cases[0].cells
+    twice = np.concatenate([np.arange(len(cells)), [2]])
+    doubled = ContactCells(*(getattr(cells, n)[twice] for n in
+                             ("roll_index", "pair", "flank", "position", "normal", "force")), None)
+    data = _replace_case(DATA, 0, cells=doubled)
+    assert validate(data) == [Problem(f"load_cases[0].cells.position[{len(cells)}]",
+                                      DUPLICATE_CELL.format("load_cases[0].cells.position[2]"))]
+
+
+def test_same_position_on_another_flank_or_pair_is_not_a_duplicate() -> None:
+    cells = DATA.load_cases[0].cells
+    flank = cells.flank.copy()
+    position = cells.position.copy()
+    position[1] = position[0]  # same roll and pair, same position, other flank: a distinct cell
+    flank[1] = COAST
+    moved = ContactCells(cells.roll_index, cells.pair, flank, position, cells.normal,
+                         cells.force, None)
+    assert not [p for p in validate(_replace_case(DATA, 0, cells=moved))
+                if "duplicate" in p.message]
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("source_tool", "t" * 201, "source tool is 201 characters long, more than the limit of 200"),
+    ("source_version", "v" * 101,
+     "source version is 101 characters long, more than the limit of 100"),
+    ("source_tool", "to\x00ol", "source tool contains the control character U+0000 at position "
+                                "2; control characters are not allowed"),
+    ("source_notes", "a\x1bb", "source notes contains the control character U+001B at position "
+                               "1; control characters other than tab and line breaks are not "
+                               "allowed"),
+])
+def test_csv_header_text_is_bounded_and_clean(key: str, value: str, message: str) -> None:
+    lines = CSV.split("\n")
+    row = next(k for k, line in enumerate(lines) if line.startswith(f"# {key}:"))
+    lines[row] = f"# {key}: {value}"
+    extra = lines[row + 1:] if key != "source_notes" else [
+        x for x in lines[row + 1:] if not x.startswith("# source_notes:")]
+    text = "\n".join([*lines[:row + 1], *extra])
+    assert problems_of(loads_csv, text) == [Problem(f"row {row + 1}, column {key}", message)]
+
+
+def test_json_header_text_is_bounded_and_clean() -> None:
+    doc = json_doc()
+    doc["source"] = {"tool": "x" * 201, "version": "1\x00", "notes": "tab\tand\nlines pass"}
+    assert problems_of(loads_json, json.dumps(doc)) == [
+        Problem("source.tool", "source tool is 201 characters long, more than the limit of 200"),
+        Problem("source.version", "source version contains the control character U+0000 at "
+                                  "position 1; control characters are not allowed")]
+
+
+def test_json_nested_too_deeply_is_a_located_problem_not_a_recursion_error() -> None:
+    text = '{"format": "hypodyn-ltca",\n "units": ' + "[" * 990 + "]" * 990 + "}"
+    assert problems_of(loads_json, text) == [Problem(
+        "line 2, column 26", "invalid JSON: arrays and objects nested more than 16 levels deep "
+                             "(a hypodyn-ltca file needs 6)")]
+    assert problems_of(loads, text)[0].location == "line 2, column 26"
+
+
+def test_brackets_inside_json_strings_do_not_count_as_nesting() -> None:
+    doc = json_doc()
+    doc["source"]["notes"] = "[" * 100 + '"{' * 20
+    assert loads_json(json.dumps(doc)).source.notes == doc["source"]["notes"]

@@ -1,7 +1,10 @@
 """Property-based fuzzing of the OpenAPI document with Schemathesis (docs/reliability.md §5), in
 process over ASGI, authenticated as a project that owns a design, an LTCA dataset and stored
 results: no request may crash the server (5xx), and every response must be declared in the
-document and match its schema. Skipped where Schemathesis is not installed."""
+document and match its schema. It runs once per database of the ``api`` fixture, SQLite and
+PostgreSQL (which refuses what SQLite stores, such as NUL in text: docs/input-validation.md);
+about 10 s each at the default 6 examples per operation (HYPODYN_FUZZ_EXAMPLES=40 on PostgreSQL:
+about 4 minutes, 0 failures)."""
 
 from __future__ import annotations
 
