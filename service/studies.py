@@ -16,8 +16,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from sqlalchemy import select
-from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from service.db import models
@@ -163,15 +161,11 @@ def submit_study(session: Session, *, project_id: uuid.UUID, design: models.Desi
                  chunk_points: int | None = None) -> models.Study:
     """Add a study, its runs and their outbox messages; flushes, never commits.
 
-    Everything is validated before the first row is added. The same ``idempotency_key`` in a
-    project returns the existing study (also under a concurrent duplicate: the unique
-    constraint decides, inside a savepoint). ``chunk_points`` (default
+    Everything is validated before the first row is added. ``idempotency_key`` is recorded on
+    the study (one study per key and project: a second one is an IntegrityError); replaying a
+    request that carried it is :mod:`service.idempotency`'s. ``chunk_points`` (default
     ``Settings().sweep_chunk_points``) fixes the run's chunking for every worker.
     """
-    if idempotency_key is not None:
-        existing = _by_key(session, project_id, idempotency_key)
-        if existing is not None:
-            return existing
     spec, points = validate_study(session, project_id=project_id, design=design, spec=spec)
     if chunk_points is None:
         chunk_points = Settings().sweep_chunk_points
@@ -181,15 +175,8 @@ def submit_study(session: Session, *, project_id: uuid.UUID, design: models.Desi
                          name=spec.name, idempotency_key=idempotency_key,
                          spec=spec.model_dump(mode="json"), state=StudyState.queued,
                          n_runs=len(points))
-    try:
-        with session.begin_nested():
-            session.add(study)
-            session.flush()
-    except IntegrityError:
-        existing = _by_key(session, project_id, idempotency_key) if idempotency_key else None
-        if existing is None:
-            raise
-        return existing
+    session.add(study)
+    session.flush()
     for i, parameters in enumerate(points):
         run = models.Run(id=uuid.uuid4(), study_id=study.id, index=i, parameters=parameters,
                          state=RunState.queued, attempts=0, generation=1, lease=None,
@@ -199,8 +186,3 @@ def submit_study(session: Session, *, project_id: uuid.UUID, design: models.Desi
         enqueue_chunk(session, run, 0)
     session.flush()
     return study
-
-
-def _by_key(session: Session, project_id: uuid.UUID, key: str) -> models.Study | None:
-    return session.scalars(select(models.Study).where(
-        models.Study.project_id == project_id, models.Study.idempotency_key == key)).one_or_none()

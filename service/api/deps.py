@@ -1,5 +1,6 @@
 """Dependencies of the routes: settings, the session (the only way a route gets one), the
-caller's project from its bearer token, and pagination."""
+caller's project from its bearer token (checked by :mod:`service.api.authgate` before the
+body is read), and pagination."""
 
 from __future__ import annotations
 
@@ -10,14 +11,14 @@ from fastapi import Depends, HTTPException, Query, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
-from service.auth import project_for_token
+from service.api.authgate import SCOPE_KEY, authenticate_token
+from service.auth import READ_ONLY_REFUSED, UNAUTHORIZED, Authenticated
 from service.db.models import Project
 from service.db.session import engine_for
 from service.settings import Settings
 
 #: Methods whose requests only read; every other method gets a write transaction.
 READ_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
-UNAUTHORIZED = "missing or invalid bearer token"
 
 
 def get_settings(request: Request) -> Settings:
@@ -53,17 +54,21 @@ _bearer = HTTPBearer(auto_error=False, description="a project token: `Authorizat
 
 
 def current_project(
-    session: SessionDep,
+    request: Request,
+    settings: SettingsDep,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> Project:
-    """The project of the request's bearer token; 401 without a valid one."""
-    project = None
-    if credentials is not None and credentials.credentials:
-        project = project_for_token(session=session, token=credentials.credentials)
-    if project is None:
+    """The project of the request's bearer token, as the auth gate found it; 401 without a
+    valid token, 403 for a read-only token's write (checked here too when no gate ran)."""
+    auth: Authenticated | None = request.scope.get(SCOPE_KEY)
+    if auth is None and credentials is not None and credentials.credentials:
+        auth = authenticate_token(settings, credentials.credentials)
+    if auth is None:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, detail=UNAUTHORIZED,
                             headers={"WWW-Authenticate": "Bearer"})
-    return project
+    if not auth.may(request.method):
+        raise HTTPException(status.HTTP_403_FORBIDDEN, detail=READ_ONLY_REFUSED)
+    return auth.project
 
 
 CurrentProject = Annotated[Project, Depends(current_project)]

@@ -6,18 +6,27 @@ stress factors, the required life, the wear coefficient, the Miner variants and 
 residue convention. Stresses in Pa, torques in N·m, speeds in rpm, durations in s, lives in
 h. Errors that need the target (a duty point no simulated point matches) are
 :class:`DurabilityInputError` (422, located) and :class:`DurabilityConflict` (409).
+
+Requests are de-duplicated by content (:func:`equivalent_analysis`): the same target and the
+same request (validated, defaults filled: :func:`canonical`) find the analysis that is queued,
+running or has succeeded instead of queueing another; a failed one may be requested again.
 """
 
 from __future__ import annotations
 
+import uuid
 from collections.abc import Mapping
 from dataclasses import replace
 from itertools import pairwise
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+from sqlalchemy import select
+from sqlalchemy.orm import Session
 
+from service.db.models import DurabilityAnalysis
 from service.durability.defaults import DEFAULT_BLOCK_S, DEFAULT_REQUIRED_LIFE_H
+from service.lifecycle import AnalysisState
 from solver.design import Design
 from solver.durability import (
     MaterialData,
@@ -26,6 +35,7 @@ from solver.durability import (
     stress_factors_from_mapping,
 )
 from solver.errors import SolverInputError
+from solver.fields import Name, Number
 from solver.vocabulary import FAILURE_MODES, Flank, Member, MinerVariant, ResidueMode
 
 #: Relative speed mismatch within which a duty point's speed matches a simulated point.
@@ -64,23 +74,23 @@ class _In(BaseModel):
 class DutyPointSpec(_In):
     """One operating point of the duty cycle."""
 
-    pinion_speed_rpm: float | None = Field(
+    pinion_speed_rpm: Number | None = Field(
         default=None, gt=0.0,
         description="pinion speed, rpm: the simulated point of nearest speed within 1 % is "
                     "used (give this or point)")
-    point: str | None = Field(
-        default=None, min_length=1, max_length=200,
+    point: Name | None = Field(
+        default=None, min_length=1,
         description="label of a simulated point, run<index>:<direction>/<point> (give this or "
                     "pinion_speed_rpm)")
-    pinion_torque: float | None = Field(
+    pinion_torque: Number | None = Field(
         default=None,
         description="pinion torque, N·m, signed (coast < 0); default the simulated torque; "
                     "another torque scales the simulated history by |T|/T_sim")
-    duration_s: float | None = Field(default=None, ge=0.0,
+    duration_s: Number | None = Field(default=None, ge=0.0,
                                      description="time at this point per block, s")
-    time_share: float | None = Field(
+    time_share: Number | None = Field(
         default=None, ge=0.0, description="share of block_duration_s (relative weights)")
-    label: str | None = Field(default=None, max_length=200, description="name of the point")
+    label: Name | None = Field(default=None, description="name of the point")
 
     @model_validator(mode="after")
     def _one_of_each(self) -> DutyPointSpec:
@@ -103,7 +113,7 @@ class DurabilityRequest(_In):
         default=None, min_length=1, max_length=10_000,
         description="the duty block's operating points; default every simulated point at its "
                     "own torque with an equal share of block_duration_s")
-    block_duration_s: float = Field(
+    block_duration_s: Number = Field(
         default=DEFAULT_BLOCK_S, gt=0.0,
         description="block duration of the default duty and of time shares, s")
     material: dict[str, Any] | None = Field(
@@ -116,9 +126,9 @@ class DurabilityRequest(_In):
         default=None,
         description="{member: {flank: {bending: c_F Pa/N, contact: c_H Pa/N^0.5}}}; anything "
                     "left out is derived from the blank")
-    required_life_h: float = Field(default=DEFAULT_REQUIRED_LIFE_H, gt=0.0,
+    required_life_h: Number = Field(default=DEFAULT_REQUIRED_LIFE_H, gt=0.0,
                                    description="life at which the safety factors are taken, h")
-    wear_coefficient: float | None = Field(
+    wear_coefficient: Number | None = Field(
         default=None, gt=0.0, description="Archard wear coefficient k_d, m²/N (no wear without)")
     miner_variants: list[MinerVariant] = Field(
         default_factory=lambda: list(DEFAULT_MINER_VARIANTS), min_length=1, max_length=3,
@@ -126,7 +136,7 @@ class DurabilityRequest(_In):
                     "haibach)")
     residue: ResidueMode = Field(
         default="half", description="rainflow residue convention (ASTM half cycles or closed)")
-    torque_bin_edges: list[float] | None = Field(
+    torque_bin_edges: list[Number] | None = Field(
         default=None, min_length=2, max_length=1001,
         description="LDD/LRD torque bin edges, N·m, increasing; default 10 bins over "
                     "[min(0, T), max(0, T)] of the duty")
@@ -178,3 +188,31 @@ def stress_factors(request: DurabilityRequest, design: Design
         return stress_factors_from_mapping(request.stress_factors or {}, design)
     except SolverInputError as exc:
         raise _input_error(exc) from None
+
+
+#: States of an analysis a request of the same content is answered with.
+REUSABLE_STATES = (AnalysisState.queued, AnalysisState.running, AnalysisState.succeeded)
+
+
+def canonical(request: DurabilityRequest | None) -> dict[str, Any]:
+    """The request as an analysis stores it (``spec``): validated, every default filled in;
+    no body and ``{}`` are the default request."""
+    return (request or DurabilityRequest()).model_dump(mode="json")
+
+
+def equivalent_analysis(session: Session, *, study_id: uuid.UUID, run_id: uuid.UUID | None,
+                        spec: dict[str, Any]) -> DurabilityAnalysis | None:
+    """The newest queued, running or succeeded analysis of the same target (the run, or the
+    study for ``run_id`` None) whose stored request equals ``spec`` (:func:`canonical`).
+
+    Race-free only while the caller holds the study's lock
+    (:func:`service.lifecycle.lock_study`) until its commit.
+    """
+    query = select(DurabilityAnalysis).where(
+        DurabilityAnalysis.study_id == study_id,
+        DurabilityAnalysis.scope == ("run" if run_id is not None else "study"),
+        DurabilityAnalysis.state.in_(REUSABLE_STATES))
+    if run_id is not None:
+        query = query.where(DurabilityAnalysis.run_id == run_id)
+    rows = session.scalars(query.order_by(DurabilityAnalysis.created.desc()))
+    return next((row for row in rows if row.spec == spec), None)

@@ -28,10 +28,13 @@ from solver.reference import reference_design
 
 #: Server of the local PostgreSQL (trust auth); HYPODYN_TEST_PG overrides it.
 PG_SERVER = os.environ.get("HYPODYN_TEST_PG", "postgresql://postgres@127.0.0.1:5432")
+#: Appended to the database names below (HYPODYN_TEST_PG_SUFFIX, default none), so that test
+#: runs sharing one PostgreSQL server at the same time do not drop each other's databases.
+PG_SUFFIX = os.environ.get("HYPODYN_TEST_PG_SUFFIX", "")
 #: PostgreSQL databases of the suite areas (each dropped and created when first used).
-API_PG_DATABASE = "hypodyn_api_test"
-WORKER_PG_DATABASE = "hypodyn_worker_test"
-MIGRATIONS_PG_DATABASE = "hypodyn_migrations_test"
+API_PG_DATABASE = "hypodyn_api_test" + PG_SUFFIX
+WORKER_PG_DATABASE = "hypodyn_worker_test" + PG_SUFFIX
+MIGRATIONS_PG_DATABASE = "hypodyn_migrations_test" + PG_SUFFIX
 
 #: A small upload limit keeps the 413 tests fast (the built-in LTCA CSV is about 230 kB).
 UPLOAD_LIMIT = 1_000_000

@@ -1,5 +1,6 @@
 """Study submission (service.studies.submit_study) on SQLite: rows added and flushed, never
-committed; the same idempotency key gives the same study; nothing written for a bad spec."""
+committed; an idempotency key is recorded and unique per project (replays are
+service.idempotency's, tested with the API); nothing written for a bad spec."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import uuid
 from typing import Any
 
 import pytest
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from service import repository
@@ -68,12 +70,15 @@ def test_submit_flushes_but_never_commits(sqlite_db: Settings) -> None:
     assert count(sqlite_db, models.Study) == count(sqlite_db, models.Run) == 0
 
 
-def test_same_idempotency_key_returns_the_same_study(sqlite_db: Settings) -> None:
+def test_an_idempotency_key_is_recorded_and_unique_per_project(sqlite_db: Settings) -> None:
     project_id, design_id = add_design(sqlite_db)
     first = _submit(sqlite_db, MODES, "key-1", design_id, project_id)
-    again = _submit(sqlite_db, MODES, "key-1", design_id, project_id)
+    with pytest.raises(IntegrityError):  # never another study for the same key
+        _submit(sqlite_db, MODES, "key-1", design_id, project_id)
     other = _submit(sqlite_db, MODES, "key-2", design_id, project_id)
-    assert first == again != other
+    assert first != other
+    with Session(engine_for(sqlite_db)) as session:
+        assert session.get_one(models.Study, first).idempotency_key == "key-1"
     assert count(sqlite_db, models.Study) == 2
     assert count(sqlite_db, models.OutboxMessage) == 2
 

@@ -3,7 +3,9 @@ stored per-tooth force histories), state and results: the per-tooth damage table
 the K_v map, exports (Parquet, CSV) and PNG plots.
 
 A run must have succeeded and a study completed (409 otherwise); another project's run,
-study or analysis is 404. Results of an analysis that has not succeeded are 409.
+study or analysis is 404. Results of an analysis that has not succeeded are 409. The same
+request for the same target finds the analysis already queued, running or succeeded (200)
+instead of queueing another (service.durability.request.equivalent_analysis).
 """
 
 from __future__ import annotations
@@ -11,13 +13,24 @@ from __future__ import annotations
 import uuid
 from typing import Annotated, Any
 
-from fastapi import APIRouter, BackgroundTasks, Body, HTTPException, Query, Response, status
+from fastapi import (
+    APIRouter,
+    BackgroundTasks,
+    Body,
+    HTTPException,
+    Query,
+    Request,
+    Response,
+    status,
+)
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from service import repository
+from service.api import idempotent
 from service.api.deps import CurrentProject, Limit, Offset, SessionDep, SettingsDep
 from service.api.errors import not_found, problem, unprocessable
+from service.api.idempotent import IdempotencyKey
 from service.api.routes.results import PNG, png_response
 from service.db.models import (
     DurabilityAnalysis,
@@ -31,11 +44,14 @@ from service.durability.request import (
     DurabilityConflict,
     DurabilityInputError,
     DurabilityRequest,
+    canonical,
+    equivalent_analysis,
 )
 from service.durability.results import damage_series, damage_table, stored_dynamic_factor_map
 from service.durability.targets import submit_durability
 from service.export import MEDIA_TYPES, encode
-from service.lifecycle import AnalysisState
+from service.idempotency import Claim, Replay
+from service.lifecycle import AnalysisState, lock_study
 from service.outbox import dispatch_pending
 from service.plots import durability_damage_figure, dynamic_factor_map_figure
 from service.schemas.common import Message, Page
@@ -85,50 +101,95 @@ def _succeeded(session: Session, project: Project, analysis_id: uuid.UUID
     return analysis
 
 
+#: The POSTs' responses: 200 for a replay or an equal request, 409 for a target not ready.
+SUBMIT_RESPONSES: dict[int | str, dict[str, Any]] = {
+    **idempotent.responses(DurabilityCreated, "the same request for the same target: the "
+                                              "analysis already queued, running or succeeded"),
+    **CONFLICT}
+SUBMIT_RESPONSES[409] = {"model": Message, "description": (
+    f"{CONFLICT[409]['description']}; or an Idempotency-Key already used for another request")}
+
+
+def _location(response: Response, answer: DurabilityCreated) -> DurabilityCreated:
+    response.headers["Location"] = f"/api/v1/durability/{answer.id}"
+    return answer
+
+
 def _submit(session: Session, settings: Settings, background: BackgroundTasks,
-            response: Response, study: Study, run: Run | None, body: DurabilityRequest | None
-            ) -> DurabilityCreated:
-    try:
-        analysis = submit_durability(session, study=study, run=run,
-                                     request=body or DurabilityRequest())
-    except DurabilityConflict as exc:
-        raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
-    except DurabilityInputError as exc:
-        raise unprocessable([problem(exc.loc, exc.msg)]) from None
+            response: Response, study: Study, run: Run | None, wanted: DurabilityRequest,
+            spec: dict[str, Any], claimed: Claim | None) -> DurabilityCreated:
+    """A new analysis (202), or the equivalent one that is live or succeeded (200)."""
+    study = lock_study(session, study.id) or study  # one submission per target at a time
+    existing = equivalent_analysis(session, study_id=study.id,
+                                   run_id=run.id if run is not None else None, spec=spec)
+    if existing is not None:
+        analysis, code = existing, status.HTTP_200_OK
+    else:
+        try:
+            analysis = submit_durability(session, study=study, run=run, request=wanted)
+        except DurabilityConflict as exc:
+            raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
+        except DurabilityInputError as exc:
+            raise unprocessable([problem(exc.loc, exc.msg)]) from None
+        code = status.HTTP_202_ACCEPTED
+    answer = DurabilityCreated.model_validate(analysis)
+    idempotent.record(claimed, code, answer)
     session.commit()
-    background.add_task(dispatch_pending, settings)
-    response.headers["Location"] = f"/api/v1/durability/{analysis.id}"
-    return DurabilityCreated.model_validate(analysis)
+    if existing is None:
+        background.add_task(dispatch_pending, settings)
+    response.status_code = code
+    return _location(response, answer)
 
 
 @router.post("/runs/{run_id}/durability", status_code=status.HTTP_202_ACCEPTED,
-             summary="Queue a durability analysis of a succeeded run", responses=CONFLICT)
-def create_run_durability(run_id: uuid.UUID, session: SessionDep, settings: SettingsDep,
-                          project: CurrentProject, background: BackgroundTasks,
-                          response: Response, body: RequestBody = None) -> DurabilityCreated:
+             summary="Queue a durability analysis of a succeeded run",
+             responses=SUBMIT_RESPONSES)
+def create_run_durability(run_id: uuid.UUID, request: Request, session: SessionDep,
+                          settings: SettingsDep, project: CurrentProject,
+                          background: BackgroundTasks, response: Response,
+                          body: RequestBody = None, idempotency_key: IdempotencyKey = None
+                          ) -> DurabilityCreated:
     """Damage, life and safety factors per tooth and flank (bending and pitting, each Miner
     variant), equivalent torque, K_v per point, LDD/LRD, from the run's tooth histories; a
-    worker computes it (poll ``GET /durability/{id}``)."""
+    worker computes it (poll ``GET /durability/{id}``). The same request for the run again
+    answers 200 with the analysis queued, running or succeeded."""
+    wanted = body or DurabilityRequest()
+    spec = canonical(wanted)
+    claimed = idempotent.begin(session, request, project, idempotency_key, spec)
+    if isinstance(claimed, Replay):
+        return _location(response, DurabilityCreated.model_validate(
+            idempotent.replayed(claimed, response)))
     run = repository.get_run(session=session, project_id=project.id, run_id=run_id)
     if run is None:
         raise not_found("run")
     study = session.get_one(Study, run.study_id)
-    return _submit(session, settings, background, response, study, run, body)
+    return _submit(session, settings, background, response, study, run, wanted, spec,
+                   claimed)
 
 
 @router.post("/studies/{study_id}/durability", status_code=status.HTTP_202_ACCEPTED,
              summary="Queue a durability analysis over every run of a completed study",
-             responses=CONFLICT)
-def create_study_durability(study_id: uuid.UUID, session: SessionDep, settings: SettingsDep,
-                            project: CurrentProject, background: BackgroundTasks,
-                            response: Response, body: RequestBody = None) -> DurabilityCreated:
+             responses=SUBMIT_RESPONSES)
+def create_study_durability(study_id: uuid.UUID, request: Request, session: SessionDep,
+                            settings: SettingsDep, project: CurrentProject,
+                            background: BackgroundTasks, response: Response,
+                            body: RequestBody = None, idempotency_key: IdempotencyKey = None
+                            ) -> DurabilityCreated:
     """One duty cycle over the simulated points of all runs (one design at several torques:
     the runs may vary ``operating.pinion_torque`` only); the K_v map spans the study's
-    torque × speed points."""
+    torque × speed points. The same request for the study again answers 200 with the
+    analysis queued, running or succeeded."""
+    wanted = body or DurabilityRequest()
+    spec = canonical(wanted)
+    claimed = idempotent.begin(session, request, project, idempotency_key, spec)
+    if isinstance(claimed, Replay):
+        return _location(response, DurabilityCreated.model_validate(
+            idempotent.replayed(claimed, response)))
     study = repository.get_study(session=session, project_id=project.id, study_id=study_id)
     if study is None:
         raise not_found("study")
-    return _submit(session, settings, background, response, study, None, body)
+    return _submit(session, settings, background, response, study, None, wanted, spec,
+                   claimed)
 
 
 @router.get("/studies/{study_id}/durability", summary="List a study's durability analyses")

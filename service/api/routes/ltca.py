@@ -3,6 +3,7 @@ parameters synthesized from them."""
 
 from __future__ import annotations
 
+import hashlib
 import uuid
 from dataclasses import dataclass
 from typing import Annotated, Any
@@ -11,13 +12,16 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response,
 from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from service import repository
+from service import repository, retention
+from service.api import idempotent
 from service.api.deps import CurrentProject, Limit, Offset, SessionDep, SettingsDep
 from service.api.errors import not_found, problem, too_large, unprocessable
+from service.api.idempotent import IdempotencyKey
 from service.db.models import LtcaDataset
 from service.db.session import write_session
+from service.idempotency import Replay
 from service.repository import mesh_parameters_body as mesh_body
-from service.schemas.common import Page
+from service.schemas.common import Message, Page, QueryName, QueryNote, QueryNumber, QueryVersion
 from service.schemas.ltca import LtcaDatasetRead, MeshParametersRead
 from solver.design import parse_design
 from solver.errors import LtcaFormatError, SolverInputError
@@ -28,6 +32,9 @@ from solver.synthesis import SynthesisOptions
 from solver.vocabulary import Flank, LtcaFileFormat, MeshModel, StiffnessDefinition, UnloadedTe
 
 router = APIRouter(tags=["ltca"])
+
+#: The 409 of a DELETE, documented.
+IN_USE = "a queued or running study uses the dataset (the detail says which)"
 
 #: Raw-body media types and the format they announce.
 MEDIA_FORMATS: dict[str, LtcaFileFormat] = {
@@ -114,27 +121,33 @@ def _dataset_or_404(session: SessionDep, project: CurrentProject, dataset_id: uu
     status_code=status.HTTP_201_CREATED,
     summary="Upload an LTCA file for a design (CSV or JSON, neutral format)",
     openapi_extra={"requestBody": _UPLOAD_BODY},
-    responses={200: {"model": LtcaDatasetRead, "description": "these bytes existed already"},
+    responses={**idempotent.responses(LtcaDatasetRead, "these bytes existed already"),
                413: {"description": "larger than the upload limit"},
                415: {"description": "not CSV, JSON or multipart"}},
 )
 def upload_ltca(
     design_id: uuid.UUID,
+    request: Request,
     session: SessionDep,
     project: CurrentProject,
     upload: Annotated[Upload, Depends(read_upload)],
     response: Response,
-    source_tool: Annotated[str | None, Query(
+    source_tool: Annotated[QueryName | None, Query(
         max_length=200, description="program that produced the data (default: the file's)")
     ] = None,
-    source_version: Annotated[str | None, Query(
+    source_version: Annotated[QueryVersion | None, Query(
         max_length=100, description="its version (default: the file's)")] = None,
-    notes: Annotated[str | None, Query(
+    notes: Annotated[QueryNote | None, Query(
         max_length=10_000, description="provenance notes (default: the file's)")] = None,
+    idempotency_key: IdempotencyKey = None,
 ) -> LtcaDatasetRead:
     """Validate the file against the design (tooth counts, roll grid, normals, positions, …)
     and store it with its provenance. The same bytes uploaded again for the same design answer
     200 with the first upload."""
+    claimed = idempotent.begin(session, request, project, idempotency_key, {
+        "sha256": hashlib.sha256(upload.raw).hexdigest(), "format": upload.hint})
+    if isinstance(claimed, Replay):
+        return LtcaDatasetRead.model_validate(idempotent.replayed(claimed, response))
     design = repository.get_design(session=session, project_id=project.id, design_id=design_id)
     if design is None:
         raise not_found("design")
@@ -144,10 +157,12 @@ def upload_ltca(
         source_tool=data.source.tool if source_tool is None else source_tool,
         source_version=data.source.version if source_version is None else source_version,
         notes=data.source.notes if notes is None else notes)
+    answer = LtcaDatasetRead.model_validate(row)
+    code = status.HTTP_201_CREATED if created else status.HTTP_200_OK
+    idempotent.record(claimed, code, answer)
     session.commit()
-    if not created:
-        response.status_code = status.HTTP_200_OK
-    return LtcaDatasetRead.model_validate(row)
+    response.status_code = code
+    return answer
 
 
 @router.get("/designs/{design_id}/ltca", summary="List a design's LTCA datasets, newest first")
@@ -168,6 +183,23 @@ def get_ltca(dataset_id: uuid.UUID, session: SessionDep, project: CurrentProject
     return LtcaDatasetRead.model_validate(_dataset_or_404(session, project, dataset_id))
 
 
+@router.delete("/ltca/{dataset_id}", status_code=status.HTTP_204_NO_CONTENT,
+               response_class=Response, summary="Delete an LTCA dataset",
+               responses={409: {"model": Message, "description": IN_USE}})
+def delete_ltca(dataset_id: uuid.UUID, session: SessionDep, project: CurrentProject
+                ) -> Response:
+    """The dataset, the mesh parameters synthesized from it and its stored file go in one
+    transaction. Refused (409) while a queued or running study computes with it; finished
+    studies keep their results."""
+    dataset = _dataset_or_404(session, project, dataset_id)
+    try:
+        retention.delete_ltca_dataset(session, dataset)
+    except retention.InUse as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
+    session.commit()
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
 @router.get(
     "/ltca/{dataset_id}/mesh",
     summary="Mesh parameters synthesized from a dataset's load case",
@@ -179,8 +211,9 @@ def get_mesh(
     settings: SettingsDep,
     project: CurrentProject,
     model: Annotated[MeshModel, Query(description="single- or multi-point mesh")] = "multi",
-    torque: Annotated[float | None, Query(
-        description="pinion torque of the load case, N·m; needed when the data hold several")
+    torque: Annotated[QueryNumber | None, Query(
+        description="pinion torque of the load case, N·m (finite); needed when the data hold "
+                    "several")
     ] = None,
     unloaded_te: Annotated[UnloadedTe, Query(
         description="per-pair or common unloaded TE")] = "per_pair",

@@ -6,13 +6,14 @@ from __future__ import annotations
 import io
 import uuid
 from collections.abc import Sequence
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Query, Response
+from fastapi import APIRouter, Query, Request, Response
 from matplotlib.figure import Figure
 from sqlalchemy.orm import Session
 
 from service import repository
+from service.api.caching import json_rows
 from service.api.deps import MAX_INT32, CurrentProject, Limit, Offset, SessionDep
 from service.api.errors import not_found, problem, unprocessable
 from service.db.models import Design, Project, Run, RunPoint, Study
@@ -26,7 +27,7 @@ from service.export import (
 )
 from service.lifecycle import RunState
 from service.plots import run_points_figure, tooth_history_figure
-from service.schemas.common import Page
+from service.schemas.common import FILTER_MAX, Page, QueryFilter, QueryWord
 from service.schemas.results import (
     TOOTH_HISTORY_COLUMNS,
     PointFilter,
@@ -40,9 +41,13 @@ from solver.vocabulary import ExportFormat
 
 router = APIRouter()
 
+#: Most filters one request may give.
+MAX_FILTERS = 50
 _FILTER_HELP = ("`column op value` on the summary table, SI units, op one of > >= < <= = !=; "
                 "repeat for AND, e.g. dte_peak_to_peak>2e-6")
-Filters = Annotated[list[str] | None, Query(description=_FILTER_HELP)]
+Filters = Annotated[list[QueryFilter] | None, Query(
+    max_length=MAX_FILTERS, description=f"{_FILTER_HELP} (at most {MAX_FILTERS}, each at most "
+                                        f"{FILTER_MAX} characters)")]
 PNG: dict[int | str, dict[str, Any]] = {
     200: {"content": {"image/png": {}}, "description": "a PNG image"}}
 
@@ -84,7 +89,8 @@ def list_runs(
     session: SessionDep,
     project: CurrentProject,
     state: Annotated[RunState | None, Query(description="only runs in this state")] = None,
-    any_point: Annotated[list[str] | None, Query(
+    any_point: Annotated[list[QueryFilter] | None, Query(
+        max_length=MAX_FILTERS,
         description="only runs with at least one point matching all of these: " + _FILTER_HELP)
     ] = None,
     limit: Limit = 100,
@@ -104,50 +110,67 @@ def get_run(run_id: uuid.UUID, session: SessionDep, project: CurrentProject) -> 
     return RunRead.model_validate(_run_or_404(session, project, run_id))
 
 
-@router.get("/runs/{run_id}/points", tags=["results"], summary="A run's summary table")
-def run_points(run_id: uuid.UUID, session: SessionDep, project: CurrentProject,
-               limit: Limit = 1000, offset: Offset = 0) -> Page[RunPointRead]:
-    """One row per operating point of the run's sweep, by direction then point index."""
+#: ``include=extra``: the summary rows with their per-interface arrays (``RunPoint.extra``).
+Include = Annotated[list[Literal["extra"]] | None, Query(
+    max_length=1, description="`extra`: also each row's per-interface arrays and harmonics "
+                              "(left out by default: they are most of a row's bytes)")]
+_CACHED: dict[int | str, dict[str, Any]] = {
+    304: {"description": "unchanged since the ETag given in If-None-Match"}}
+
+
+@router.get("/runs/{run_id}/points", tags=["results"], summary="A run's summary table",
+            response_model=Page[RunPointRead], response_model_exclude_unset=True,
+            responses=_CACHED)
+def run_points(run_id: uuid.UUID, request: Request, session: SessionDep,
+               project: CurrentProject, limit: Limit = 1000, offset: Offset = 0,
+               include: Include = None) -> Response:
+    """One row per operating point of the run's sweep, by direction then point index; with an
+    ETag (``If-None-Match`` answers 304 while the page is unchanged)."""
     run = _run_or_404(session, project, run_id)
-    points, count = repository.list_run_points(session=session, run=run, limit=limit,
-                                               offset=offset)
-    return Page[RunPointRead](data=[_point(p) for p in points], count=count)
+    rows, count = repository.run_point_rows(session=session, run=run, limit=limit,
+                                            offset=offset, extra=bool(include))
+    return json_rows(request, {"data": rows, "count": count})
 
 
 @router.get("/studies/{study_id}/points", tags=["results"],
-            summary="The summary tables of all runs of a study, filtered")
+            summary="The summary tables of all runs of a study, filtered",
+            response_model=Page[StudyPointRead], response_model_exclude_unset=True,
+            responses=_CACHED)
 def study_points(
     study_id: uuid.UUID,
+    request: Request,
     session: SessionDep,
     project: CurrentProject,
     filter: Filters = None,
     limit: Limit = 1000,
     offset: Offset = 0,
-) -> Page[StudyPointRead]:
+    include: Include = None,
+) -> Response:
     """Rows of every run, each with its run's index and parameters, that match every
-    ``filter`` (e.g. ``filter=dte_peak_to_peak>2e-6&filter=mesh_frequency_hz<3000``)."""
+    ``filter`` (e.g. ``filter=dte_peak_to_peak>2e-6&filter=mesh_frequency_hz<3000``); the
+    per-interface arrays only with ``include=extra``. With an ETag: ``If-None-Match``
+    answers 304 while the page is unchanged."""
     study = _study_or_404(session, project, study_id)
-    rows, count = repository.list_study_points(session=session, study=study,
-                                               filters=_filters(filter or [], "filter"),
-                                               limit=limit, offset=offset)
-    data = [StudyPointRead.model_validate({**_point(p).model_dump(), "run_index": r.index,
-                                           "parameters": r.parameters}) for p, r in rows]
-    return Page[StudyPointRead](data=data, count=count)
+    rows, count = repository.study_point_rows(session=session, study=study,
+                                              filters=_filters(filter or [], "filter"),
+                                              limit=limit, offset=offset, extra=bool(include))
+    return json_rows(request, {"data": rows, "count": count})
 
 
 @router.get("/runs/{run_id}/tooth-histories", tags=["results"],
             summary="Index of a run's per-tooth force histories")
-def tooth_histories(run_id: uuid.UUID, session: SessionDep, project: CurrentProject
-                    ) -> Page[ToothHistoryEntry]:
+def tooth_histories(run_id: uuid.UUID, session: SessionDep, project: CurrentProject,
+                    limit: Limit = 1000, offset: Offset = 0) -> Page[ToothHistoryEntry]:
+    """A page of the index (``limit`` entries from ``offset``); ``count`` is the total."""
     run = _run_or_404(session, project, run_id)
     rows = repository.list_tooth_histories(session=session, run=run)
     data = [ToothHistoryEntry(direction=h.direction, point_index=h.point_index, pair=h.pair,
                               mesh_frequency_hz=h.mesh_frequency_hz, n_samples=n)
-            for h, n in rows]
-    return Page[ToothHistoryEntry](data=data, count=len(data))
+            for h, n in rows[offset:offset + limit]]
+    return Page[ToothHistoryEntry](data=data, count=len(rows))
 
 
-Direction = Annotated[str, Query(max_length=16, description="sweep direction of the point")]
+Direction = Annotated[QueryWord, Query(max_length=16, description="sweep direction of the point")]
 PointIndex = Annotated[int, Query(alias="point", ge=0, le=MAX_INT32,
                                   description="operating point index")]
 Pair = Annotated[int, Query(ge=-MAX_INT32, le=MAX_INT32, description="physical tooth-pair label")]

@@ -17,7 +17,8 @@ from tests.kit.factories import design_body, ltca_csv
 
 pytestmark = pytest.mark.integration
 
-REUSED_KEY = {"detail": "Idempotency-Key was already used for a different study"}
+REUSED_KEY = {"detail": "Idempotency-Key was already used for POST /api/v1/studies with a "
+                        "different body or query; use a new key for each request"}
 
 
 def _spec(**space: Any) -> dict[str, Any]:
