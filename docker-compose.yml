@@ -1,5 +1,6 @@
 # Distributed hypodyn: API, Celery workers (one pool for short mesh work, a scalable pool for
-# sweeps), Redis as the broker, PostgreSQL as the database of record, Flower for the queues.
+# sweeps), Redis as the broker, PostgreSQL as the database of record; Flower for the queues on
+# request (profile monitoring). Prometheus scrapes http://api:8000/metrics.
 #   docker compose up --scale worker-sweeps=4
 # The same topology runs as plain processes in tests/e2e (no Docker engine on CI machines).
 # The image (Dockerfile) installs requirements.lock: the runtime dependencies with the postgresql
@@ -59,10 +60,22 @@ services:
     deploy:
       replicas: 2
 
+  # Flower: the Celery queues and tasks (workers send task events), behind basic auth, not
+  # started by `docker compose up`: `FLOWER_BASIC_AUTH=user:password docker compose --profile
+  # monitoring up -d flower`, then http://127.0.0.1:5555 on the Docker host only (from elsewhere
+  # an SSH tunnel: ssh -L 5555:127.0.0.1:5555 HOST). It refuses to start without credentials.
+  # See docs/operations.md.
   flower:
     image: mher/flower:2.0
-    command: ["celery", "--broker=redis://redis:6379/0", "flower", "--port=5555"]
-    ports: ["5555:5555"]
+    profiles: [monitoring]
+    environment:
+      FLOWER_BASIC_AUTH: ${FLOWER_BASIC_AUTH:-}  # user:password[,user2:password2]; Flower reads it
+    entrypoint: ["/bin/sh", "-c"]
+    command:
+      - >-
+        test -n "$$FLOWER_BASIC_AUTH" || { echo "set FLOWER_BASIC_AUTH=user:password" >&2; exit 1; };
+        exec celery --broker=redis://redis:6379/0 flower --port=5555
+    ports: ["127.0.0.1:5555:5555"]
     depends_on: [redis]
 
 volumes:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
@@ -26,6 +28,25 @@ def fail(message: str, code: int = 2) -> NoReturn:
     """Print ``message`` to stderr and exit with ``code`` (2: bad input)."""
     err_console.print(f"[bold red]error:[/] {message}", highlight=False)
     raise typer.Exit(code)
+
+
+@contextmanager
+def client_errors() -> Iterator[None]:
+    """Errors of :mod:`service.client` as one line on stderr, no traceback: exit 2 for a
+    refused request (4xx: the request must change) or a bad client setting, 1 for a server
+    error, a server that stayed unreachable through the client's retries, or a wait that timed
+    out."""
+    from service.client import ApiError, ClientConfigError
+
+    try:
+        yield
+    except ApiError as exc:
+        code = 2 if exc.status_code is not None and exc.status_code < 500 else 1
+        fail(str(exc), code=code)
+    except TimeoutError as exc:
+        fail(str(exc), code=1)
+    except ClientConfigError as exc:
+        fail(str(exc))
 
 
 def read_text(path: Path, what: str) -> str:

@@ -6,6 +6,7 @@
 * :mod:`tests.kit.studies`: study specifications;
 * :mod:`tests.kit.waits`: bounded waits and the exactly-once check;
 * :mod:`tests.kit.api`: the API clients;
+* :mod:`tests.kit.servers`: ``hypodyn serve`` in a subprocess on SQLite, restartable on its port;
 * :mod:`tests.kit.fixtures`: the fixtures (registered for the whole suite by ``tests/conftest.py``).
 """
 

@@ -184,6 +184,10 @@ def test_readme_durability_pipeline_runs_as_written(server: tuple[str, str], tmp
     table = pq.read_table(shell / "damage.parquet")
     assert table.num_rows == 2 * 208 and b"hypodyn.provenance" in table.schema.metadata
     assert (shell / "kv-map.png").read_bytes().startswith(b"\x89PNG")
+    auth = {"Authorization": f"Bearer {token}"}
+    (study,) = httpx.get(f"{url}/api/v1/studies", headers=auth).json()["data"]
+    analyses = httpx.get(f"{url}/api/v1/studies/{study['id']}/durability", headers=auth).json()
+    assert analyses["count"] == 1  # durability-remote and curl asked the same: one analysis
 
     client_dir = _checkout_view(tmp_path / "client")
     monkeypatch.chdir(client_dir)
