@@ -20,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 from sqlalchemy import ColumnElement, Float, Select, and_, cast, exists, func, literal, select
 from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, defer
 
 from service.db.arrays import load_array, store_array
 from service.db.models import (
@@ -111,9 +111,11 @@ def get_design(*, session: Session, project_id: uuid.UUID, design_id: uuid.UUID)
 
 def list_designs(*, session: Session, project_id: uuid.UUID, limit: int, offset: int
                  ) -> tuple[Sequence[Design], int]:
-    """A page of the project's designs, newest first, and the total count."""
+    """A page of the project's designs, newest first, and the total count; the bodies are not
+    loaded (a list shows summaries)."""
     query = select(Design).where(Design.project_id == project_id)
-    page = query.order_by(Design.created.desc(), Design.id).limit(limit).offset(offset)
+    page = (query.options(defer(Design.body, raiseload=True))
+            .order_by(Design.created.desc(), Design.id).limit(limit).offset(offset))
     return session.scalars(page).all(), _count(session, query)
 
 
@@ -345,6 +347,56 @@ def list_study_points(*, session: Session, study: Study, filters: Sequence[Point
             .limit(limit).offset(offset))
     rows = [(p, r) for p, r in session.execute(page)]
     return rows, _count(session, query)
+
+
+#: Columns of a summary-table row as the API returns them, in order (``RunPointRead``).
+POINT_ROW_COLUMNS = ("run_id", "direction", "point_index", "mesh_frequency_hz", "status",
+                     "period", "dte_rms", "dte_peak_to_peak", "angular_dte_rms",
+                     "angular_dte_peak_to_peak", "mean_force", "dynamic_force_rms",
+                     "dynamic_force_peak_to_peak", "dynamic_factor", "max_pair_force", "regime",
+                     "separation_fraction")
+
+
+def _point_columns(extra: bool) -> list[Any]:
+    return [getattr(RunPoint, c) for c in POINT_ROW_COLUMNS] + ([RunPoint.extra] if extra else [])
+
+
+def run_point_rows(*, session: Session, run: Run, limit: int, offset: int, extra: bool
+                   ) -> tuple[list[dict[str, Any]], int]:
+    """A page of a run's summary table as plain dicts (columns of :data:`POINT_ROW_COLUMNS`,
+    and ``extra`` if asked): no ORM objects, for the hot read path."""
+    names = (*POINT_ROW_COLUMNS, "extra") if extra else POINT_ROW_COLUMNS
+    query = select(*_point_columns(extra)).where(RunPoint.run_id == run.id)
+    page = query.order_by(RunPoint.direction, RunPoint.point_index).limit(limit).offset(offset)
+    rows = [dict(zip(names, row, strict=True)) for row in session.execute(page)]
+    return rows, _count(session, select(RunPoint.id).where(RunPoint.run_id == run.id))
+
+
+def study_point_rows(*, session: Session, study: Study, filters: Sequence[PointFilter] = (),
+                     limit: int, offset: int, extra: bool) -> tuple[list[dict[str, Any]], int]:
+    """A page of :func:`list_study_points` as plain dicts, each with ``run_index`` and
+    ``parameters``: the run's id and parameters are read once per run, not once per row."""
+    dialect = _dialect(session)
+    names = (*POINT_ROW_COLUMNS[1:], "extra") if extra else POINT_ROW_COLUMNS[1:]
+    where = (Run.study_id == study.id, *(point_condition(f, dialect) for f in filters))
+    query = (select(Run.index, *_point_columns(extra)[1:]).join(Run, RunPoint.run_id == Run.id)
+             .where(*where).order_by(Run.index, RunPoint.direction, RunPoint.point_index)
+             .limit(limit).offset(offset))
+    page = session.execute(query).all()
+    runs: dict[int, tuple[uuid.UUID, dict[str, Any]]] = {}
+    if page:
+        indices = {row[0] for row in page}
+        runs = {index: (run_id, params) for index, run_id, params in session.execute(
+            select(Run.index, Run.id, Run.parameters).where(
+                Run.study_id == study.id, Run.index.in_(indices)))}
+    rows = []
+    for row in page:
+        run_id, params = runs[row[0]]
+        item = {"run_id": run_id, **dict(zip(names, row[1:], strict=True))}
+        item["run_index"], item["parameters"] = row[0], params
+        rows.append(item)
+    count_query = select(RunPoint.id).join(Run, RunPoint.run_id == Run.id).where(*where)
+    return rows, _count(session, count_query)
 
 
 def iter_study_points(*, session: Session, study: Study) -> Iterator[tuple[RunPoint, Run]]:

@@ -12,10 +12,13 @@ import logging
 from fastapi import APIRouter, FastAPI, Response, status
 from fastapi.routing import APIRoute
 from sqlalchemy import text
+from starlette.middleware.gzip import GZipMiddleware
 
+from service.api.authgate import AuthGate
 from service.api.deps import SettingsDep
 from service.api.errors import register_error_handlers
-from service.api.middleware import BodyLimitMiddleware
+from service.api.metrics import install_metrics
+from service.api.middleware import BodyLimitMiddleware, DatabaseOutageMiddleware
 from service.api.routes import designs, durability, ltca, results, studies
 from service.db.session import engine_for
 from service.export import hypodyn_version
@@ -26,10 +29,17 @@ from service.settings import Settings
 log = logging.getLogger(__name__)
 
 API_PREFIX = "/api/v1"
+#: Answers from this size on are compressed (for clients sending Accept-Encoding: gzip), at
+#: this zlib level: 1 costs about a fifth of the default 9's CPU for a similar size on JSON.
+GZIP_MIN_BYTES = 4096
+GZIP_LEVEL = 1
 DESCRIPTION = """Parameter studies of hypoid-gear dynamics: designs, LTCA datasets, studies
 expanded into runs, and their results (summary tables, per-tooth force histories, exports,
-plots). Every `/api/v1` endpoint needs `Authorization: Bearer <project token>`; resources of
-other projects answer 404. SI units throughout unless a name says otherwise."""
+plots). Every `/api/v1` endpoint needs `Authorization: Bearer <project token>`, checked before
+the body is read (401; a read-only token's POST or DELETE is 403); resources of other projects
+answer 404. Every creating POST takes an `Idempotency-Key`: the same request again answers 200
+with the first answer, the key with another body or endpoint 409 (docs/security.md). SI units
+throughout unless a name says otherwise."""
 TAGS = [
     {"name": "designs", "description": "validated gear-pair designs, deduplicated by content"},
     {"name": "ltca", "description": "LTCA uploads (neutral format) and their mesh parameters"},
@@ -44,6 +54,8 @@ ERRORS: dict[int | str, dict[str, object]] = {
     401: {"model": Message, "description": "missing or invalid bearer token"},
     404: {"model": Message, "description": "unknown id, or another project's resource"},
     422: {"model": ValidationProblem, "description": "invalid input; every problem located"},
+    503: {"model": Message, "description": "database unavailable; retry after the "
+                                           "Retry-After header's seconds"},
 }
 
 
@@ -80,7 +92,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(title="hypodyn", version=hypodyn_version(), description=DESCRIPTION,
                   openapi_tags=TAGS, generate_unique_id_function=_unique_id)
     app.state.settings = settings
+    # innermost: large JSON answers (a results summary) gzip-compressed for clients that ask
+    app.add_middleware(GZipMiddleware, minimum_size=GZIP_MIN_BYTES, compresslevel=GZIP_LEVEL)
     app.add_middleware(BodyLimitMiddleware, limit=settings.max_upload_bytes)
+    # outermost: the token is checked before anything reads the body (service.api.authgate)
+    app.add_middleware(AuthGate, settings=settings, prefix=API_PREFIX)
+    # around everything: a database outage anywhere (the gate included) is a 503 with Retry-After
+    app.add_middleware(DatabaseOutageMiddleware)
     register_error_handlers(app)
     api = APIRouter(prefix=API_PREFIX, responses=ERRORS)
     api.include_router(designs.router)
@@ -90,6 +108,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     api.include_router(durability.router)
     app.include_router(api)
     app.include_router(_health_router())
+    install_metrics(app, settings)  # GET /metrics; its timing middleware is the outermost
     return app
 
 

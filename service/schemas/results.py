@@ -92,7 +92,9 @@ class RunPointRead(OutputModel):
     max_pair_force: MaybeFloat = Field(description="largest tooth-pair force, N")
     regime: str = Field(description=POINT_TEXT_COLUMNS["regime"])
     separation_fraction: MaybeFloat = Field(description="fraction of time out of contact")
-    extra: dict[str, Any] = Field(description="per-interface arrays and harmonics (SI units)")
+    extra: dict[str, Any] = Field(
+        default_factory=dict, description="per-interface arrays and harmonics (SI units); in "
+                                          "the summary tables only with include=extra")
 
 
 class StudyPointRead(RunPointRead):

@@ -5,12 +5,16 @@ from __future__ import annotations
 
 import io
 import json
+import uuid
 from dataclasses import dataclass
 
 import pyarrow.csv as pa_csv  # type: ignore[import-untyped]
 import pyarrow.parquet as pq  # type: ignore[import-untyped]
 import pytest
 
+from service.api.app import GZIP_MIN_BYTES
+from service.db.models import Study
+from service.db.session import write_session
 from service.export import hypodyn_version
 from tests.kit.api import Api
 from tests.kit.factories import design_body, insert_results
@@ -47,7 +51,10 @@ def test_run_and_its_summary_table(api: Api, stored: Stored) -> None:
     independent = [p for p in page["data"] if p["direction"] == "independent"]
     assert [p["dte_peak_to_peak"] for p in independent] == [1e-6, 2.5e-6, 3e-6]
     assert [p["mesh_frequency_hz"] for p in independent] == [1000.0, 2000.0, 3000.0]
-    assert independent[0]["extra"] == {"slot_force_max": [1.0, 2.0]}
+    assert "extra" not in independent[0]  # slim rows by default; the arrays on request
+    full = api.a.get(f"/runs/{stored.run_ids[1]}/points", params={"include": "extra"}).json()
+    assert full["data"][0]["extra"] == {"slot_force_max": [1.0, 2.0]}
+    assert [{k: v for k, v in p.items() if k != "extra"} for p in full["data"]] == page["data"]
 
 
 def test_study_points_filtered_on_computed_quantities(api: Api, stored: Stored) -> None:
@@ -62,6 +69,62 @@ def test_study_points_filtered_on_computed_quantities(api: Api, stored: Stored) 
     assert [(p["run_index"], p["point_index"]) for p in both["data"]] == [(1, 1), (2, 0)]
     text = api.a.get(url, params={"filter": "direction=independent", "limit": 2}).json()
     assert text["count"] == 9 and len(text["data"]) == 2
+
+
+def test_study_summary_rows_are_slim_unless_extra_is_asked_for(api: Api, stored: Stored
+                                                               ) -> None:
+    url = f"/studies/{stored.study_id}/points"
+    slim = api.a.get(url, params={"filter": "direction=independent"}).json()
+    full = api.a.get(url, params={"filter": "direction=independent", "include": "extra"}).json()
+    assert slim["count"] == full["count"] == 9
+    assert all("extra" not in p for p in slim["data"])
+    assert all(p["extra"] == {"slot_force_max": [1.0, 2.0]} for p in full["data"])
+    assert [{k: v for k, v in p.items() if k != "extra"} for p in full["data"]] == slim["data"]
+    assert list(slim["data"][0]) == [
+        "run_id", "direction", "point_index", "mesh_frequency_hz", "status", "period",
+        "dte_rms", "dte_peak_to_peak", "angular_dte_rms", "angular_dte_peak_to_peak",
+        "mean_force", "dynamic_force_rms", "dynamic_force_peak_to_peak", "dynamic_factor",
+        "max_pair_force", "regime", "separation_fraction", "run_index", "parameters"]
+    bad = api.a.get(url, params={"include": "everything"})
+    assert bad.status_code == 422
+    assert bad.json()["detail"][0]["loc"] == "query.include.0"
+
+
+def test_summary_and_status_answer_304_to_their_etag(api: Api, stored: Stored) -> None:
+    """A client polling with If-None-Match gets 304 and no body until the answer changes."""
+    for url in (f"/studies/{stored.study_id}/points", f"/runs/{stored.run_ids[0]}/points",
+                f"/studies/{stored.study_id}"):
+        first = api.a.get(url)
+        tag = first.headers["etag"]
+        assert tag.startswith('W/"') and first.headers["cache-control"] == "private, no-cache"
+        again = api.a.get(url, headers={"If-None-Match": tag})
+        assert (again.status_code, again.content, again.headers["etag"]) == (304, b"", tag)
+        other = api.a.get(url, headers={"If-None-Match": 'W/"0123", "abcd"'})
+        assert other.status_code == 200 and other.json() == first.json()
+    # another page, or another filter, is another answer
+    url = f"/studies/{stored.study_id}/points"
+    tag = api.a.get(url).headers["etag"]
+    assert api.a.get(url, params={"limit": 2}, headers={"If-None-Match": tag}).status_code == 200
+    # a change of the study is a new answer
+    study_tag = api.a.get(f"/studies/{stored.study_id}").headers["etag"]
+    with write_session(api.settings) as session:
+        session.get_one(Study, uuid.UUID(stored.study_id)).name = "renamed"
+    changed = api.a.get(f"/studies/{stored.study_id}", headers={"If-None-Match": study_tag})
+    assert changed.status_code == 200 and changed.json()["name"] == "renamed"
+    # another project's study is still a 404, ETag or not
+    assert api.b.get(url, headers={"If-None-Match": "*"}).status_code == 404
+
+
+def test_large_summaries_are_gzip_compressed_on_request(api: Api, stored: Stored) -> None:
+    url = f"/studies/{stored.study_id}/points"
+    plain = api.a.get(url, params={"include": "extra"}, headers={"Accept-Encoding": "identity"})
+    assert "content-encoding" not in plain.headers and len(plain.content) >= GZIP_MIN_BYTES
+    packed = api.a.get(url, params={"include": "extra"}, headers={"Accept-Encoding": "gzip"})
+    assert packed.headers["content-encoding"] == "gzip"
+    assert int(packed.headers["content-length"]) < len(plain.content) / 3
+    assert packed.json() == plain.json()
+    small = api.a.get(f"/studies/{stored.study_id}", headers={"Accept-Encoding": "gzip"})
+    assert "content-encoding" not in small.headers  # below GZIP_MIN_BYTES
 
 
 def test_nan_never_matches_a_filter(api: Api, stored: Stored) -> None:
