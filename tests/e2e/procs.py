@@ -187,8 +187,17 @@ class Services:
     def start(self, name: str, args: Sequence[str], env: Mapping[str, str], *,
               cwd: Path = ROOT) -> Service:
         """Start ``hypodyn ARGS`` as service ``name`` (stdout and stderr to ``<name>.log``)."""
-        argv = [hypodyn_executable(), *args]
+        return self.start_command(name, [hypodyn_executable(), *args], env, cwd=cwd)
+
+    def start_command(self, name: str, argv: Sequence[str], env: Mapping[str, str], *,
+                      cwd: Path = ROOT) -> Service:
+        """Start any program ``ARGV`` (e.g. ``redis-server``) as service ``name``, in its own
+        process group, stdout and stderr to ``<name>.log`` (a name must be new: a restarted
+        service gets a new one, e.g. ``redis-2``)."""
+        argv = list(argv)
         log = self.log_dir / f"{name}.log"
+        if any(s.name == name for s in [*self.started, *self.stopped]):
+            raise ValueError(f"service name {name!r} already used in {self.log_dir}")
         with log.open("wb") as out:
             process = subprocess.Popen(argv, env=dict(env), cwd=cwd, stdout=out,
                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
@@ -202,6 +211,26 @@ class Services:
         self.started.remove(service)
         self.stopped.append(service)
         service.stop()
+
+    def kill(self, service: Service, sig: signal.Signals = signal.SIGKILL,
+             timeout: float = STOP_TIMEOUT_S, *, group: bool = True) -> float:
+        """Send ``sig`` to the whole process group of ``service`` (a fault: SIGKILL of a
+        container), or with ``group=False`` to its leader only (SIGTERM as an orchestrator
+        sends it: a Celery worker's warm shutdown), and wait until no process of the group is
+        left, SIGKILL after ``timeout``; the monotonic time the signal was sent."""
+        self.started.remove(service)
+        self.stopped.append(service)
+        sent = time.monotonic()
+        try:
+            if group:
+                os.killpg(service.pid, sig)
+            else:
+                os.kill(service.pid, sig)
+        except ProcessLookupError:
+            pass
+        if not service._gone(timeout):
+            service.stop(timeout=0.0)
+        return sent
 
     def stop_all(self) -> None:
         errors = []
