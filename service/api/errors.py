@@ -11,7 +11,7 @@ A database outage is a 503 ``{"detail": DATABASE_UNAVAILABLE}`` with ``Retry-Aft
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 from fastapi import FastAPI, HTTPException, Request, status
@@ -20,9 +20,11 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
 from sqlalchemy.exc import DBAPIError, DisconnectionError, IntegrityError, OperationalError
 from sqlalchemy.exc import TimeoutError as PoolTimeoutError
+from sqlalchemy.orm import Session
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.db.arrays import ArrayChecksumError
+from service.retention import InUse
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +45,17 @@ def problem(loc: str, msg: str) -> dict[str, str]:
 def unprocessable(problems: Iterable[dict[str, str]]) -> HTTPException:
     """422 listing ``problems`` (each from :func:`problem`)."""
     return HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=list(problems))
+
+
+def deleted(session: Session, remove: Callable[[], object]) -> Response:
+    """Run ``remove`` (a :mod:`service.retention` deletion) and commit: 204, or 409 naming
+    the work that still uses the resource (nothing deleted)."""
+    try:
+        remove()
+    except InUse as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
+    session.commit()
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
 def too_large(limit: int) -> HTTPException:

@@ -5,12 +5,12 @@ from __future__ import annotations
 import uuid
 from typing import Annotated
 
-from fastapi import APIRouter, Body, HTTPException, Request, Response, status
+from fastapi import APIRouter, Body, Request, Response, status
 
 from service import repository, retention
 from service.api import idempotent
 from service.api.deps import CurrentProject, Limit, Offset, SessionDep
-from service.api.errors import not_found
+from service.api.errors import deleted, not_found
 from service.api.idempotent import IdempotencyKey
 from service.idempotency import Replay
 from service.schemas.common import Message, Page
@@ -86,9 +86,4 @@ def delete_design(design_id: uuid.UUID, session: SessionDep, project: CurrentPro
     row = repository.get_design(session=session, project_id=project.id, design_id=design_id)
     if row is None:
         raise not_found("design")
-    try:
-        retention.delete_design(session, row)
-    except retention.InUse as exc:
-        raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
-    session.commit()
-    return Response(status_code=status.HTTP_204_NO_CONTENT)
+    return deleted(session, lambda: retention.delete_design(session, row))

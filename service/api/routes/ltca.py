@@ -15,7 +15,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from service import repository, retention
 from service.api import idempotent
 from service.api.deps import CurrentProject, Limit, Offset, SessionDep, SettingsDep
-from service.api.errors import not_found, problem, too_large, unprocessable
+from service.api.errors import deleted, not_found, problem, too_large, unprocessable
 from service.api.idempotent import IdempotencyKey
 from service.db.models import LtcaDataset
 from service.db.session import write_session
@@ -192,12 +192,7 @@ def delete_ltca(dataset_id: uuid.UUID, session: SessionDep, project: CurrentProj
     transaction. Refused (409) while a queued or running study computes with it; finished
     studies keep their results."""
     dataset = _dataset_or_404(session, project, dataset_id)
-    try:
-        retention.delete_ltca_dataset(session, dataset)
-    except retention.InUse as exc:
-        raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
-    session.commit()
-    return Response(status_code=status.HTTP_204_NO_CONTENT)
+    return deleted(session, lambda: retention.delete_ltca_dataset(session, dataset))
 
 
 @router.get(

@@ -6,14 +6,14 @@ from __future__ import annotations
 
 import uuid
 
-from fastapi import APIRouter, BackgroundTasks, HTTPException, Request, Response, status
+from fastapi import APIRouter, BackgroundTasks, Request, Response, status
 from sqlalchemy.orm import Session
 
 from service import repository, retention
 from service.api import idempotent
 from service.api.caching import json_model
 from service.api.deps import CurrentProject, Limit, Offset, SessionDep, SettingsDep
-from service.api.errors import not_found, problem, unprocessable
+from service.api.errors import deleted, not_found, problem, unprocessable
 from service.api.idempotent import IdempotencyKey
 from service.db.models import Project, Study
 from service.idempotency import Replay
@@ -120,12 +120,7 @@ def delete_study(study_id: uuid.UUID, session: SessionDep, project: CurrentProje
     durability analyses go in one transaction. Refused (409) while a run or an analysis of it
     is queued or running: cancel the study and wait until it has ended."""
     study = _study_or_404(session, project, study_id)
-    try:
-        retention.delete_study(session, study)
-    except retention.InUse as exc:
-        raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
-    session.commit()
-    return Response(status_code=status.HTTP_204_NO_CONTENT)
+    return deleted(session, lambda: retention.delete_study(session, study))
 
 
 @router.post("/{study_id}/cancel", summary="Cancel a study (running runs stop cooperatively)",
