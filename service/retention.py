@@ -31,7 +31,7 @@ from service.lifecycle import (
 )
 
 #: Every column that references an array blob: a blob referenced by none is an orphan
-#: (tests/service/test_retention.py checks this list against the foreign keys of the schema).
+#: (tests/service/api/test_delete.py checks this list against the foreign keys of the schema).
 BLOB_REFERENCES: tuple[InstrumentedAttribute[uuid.UUID], ...] = (
     models.ToothHistory.blob_id, models.LtcaDataset.raw_blob_id)
 #: Ids per ``IN (…)`` list (SQLite allows 32,766 bound parameters per statement).
