@@ -521,10 +521,9 @@ class HypodynClient:
         return self._all(f"/runs/{run_id}/points", [("include", "extra")] if extra else None)
 
     def tooth_histories(self, run_id: str) -> list[dict[str, Any]]:
-        """Index of a run's per-tooth histories: direction, point_index, pair, frequency."""
-        result: list[dict[str, Any]] = self._json("GET", f"/runs/{run_id}/tooth-histories")[
-            "data"]
-        return result
+        """Index of a run's per-tooth histories: direction, point_index, pair, frequency
+        (every page)."""
+        return self._all(f"/runs/{run_id}/tooth-histories")
 
     def tooth_history(self, run_id: str, *, point: int, pair: int,
                       direction: str = "independent") -> dict[str, Any]:
