@@ -44,10 +44,12 @@ STUDY_TIMEOUT_S = 60.0
 N_RUNS = 4
 N_POINTS = 12
 RECORD_CYCLES = 48
-#: The long chunk of the visibility-timeout case: one run of one chunk of 4 points, 7 to 14 s
-#: on this machine, longer than VISIBILITY_TIMEOUT_S plus kombu's restore interval (1 s).
-LONG_RECORD_CYCLES = 768
-VISIBILITY_TIMEOUT_S = 4
+#: The long chunk of the visibility-timeout case: one run of one chunk of 4 points, about 6 s
+#: on an idle machine (4.3 s with 768 cycles, once too close to a 4 s timeout for Redis to
+#: redeliver) and longer under load: well past VISIBILITY_TIMEOUT_S plus kombu's restore
+#: interval (1 s).
+LONG_RECORD_CYCLES = 1024
+VISIBILITY_TIMEOUT_S = 2
 #: Seconds PostgreSQL stays down after its crash: longer than a chunk, so that the chunks
 #: in flight meet the outage at their commit (and their heartbeats fail).
 DATABASE_DOWN_S = 4.0
@@ -502,8 +504,8 @@ def api_kill_before_dispatch(stack: FaultStack, baseline: Baseline, timeout: flo
 
 def long_chunk(stack: FaultStack, baseline: Baseline, timeout: float) -> CaseResult:
     """9. A chunk longer than the visibility timeout (workers with
-    ``HYPODYN_VISIBILITY_TIMEOUT_S=4``, one run of one chunk of 7 s or more, so that the other
-    worker is idle): Redis redelivers the message while the first worker still computes; the
+    ``HYPODYN_VISIBILITY_TIMEOUT_S=2``, one run of one chunk of about 6 s or more, so that the
+    other worker is idle): Redis redelivers the message while the first worker still computes; the
     chunk must still be computed once and committed once, at no extra attempt."""
     result = CaseResult(f"chunk longer than the visibility timeout ({VISIBILITY_TIMEOUT_S} s)")
     stack.restart_workers({"HYPODYN_VISIBILITY_TIMEOUT_S": str(VISIBILITY_TIMEOUT_S)})
