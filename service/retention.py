@@ -222,17 +222,22 @@ def prunable_studies(session: Session, before: datetime) -> list[models.Study]:
     return [s for s in studies if live_work(session, [s.id]) is None]
 
 
-def prune(session: Session, before: datetime, *, dry_run: bool = False
-          ) -> tuple[list[models.Study], Removed]:
-    """Delete the data of the cancelled studies that ended before ``before`` and every
-    orphaned array blob; the studies and the rows removed per table. ``dry_run``: delete,
-    count, then roll back, so the counts are exact and nothing changes. Flushes, never commits."""
+def prune(session: Session, before: datetime, *, keys_before: datetime | None = None,
+          dry_run: bool = False) -> tuple[list[models.Study], Removed]:
+    """Delete the data of the cancelled studies that ended before ``before``, every orphaned
+    array blob and, with ``keys_before``, the Idempotency-Key records made before it (a
+    retry with such a key is then a new request); the studies and the rows removed per
+    table. ``dry_run``: delete, count, then roll back, so the counts are exact and nothing
+    changes. Flushes, never commits."""
     studies = prunable_studies(session, before)
     removed: Removed = Counter()
     for study in studies:
         removed += delete_study(session, study)
     orphans = orphaned_blobs(session)
     delete_blobs_if_unreferenced(session, orphans, removed)
+    if keys_before is not None:
+        _delete(session, removed, models.IdempotencyRecord,
+                models.IdempotencyRecord.created < keys_before)
     if dry_run:
         session.rollback()
     return studies, removed

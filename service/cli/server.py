@@ -292,25 +292,33 @@ def prune(
     older_than: Annotated[float, typer.Option(
         "--older-than", min=0.0, help="days since a cancelled study ended (or, if it never "
                                       "started, since it was created)")],
+    keys_older_than: Annotated[float | None, typer.Option(
+        "--keys-older-than", min=0.0, help="also delete Idempotency-Key records older than "
+                                           "this many days (a retry with such a key is then "
+                                           "a new request)")] = None,
     dry_run: Annotated[bool, typer.Option(
         "--dry-run", help="print what would be removed and remove nothing")] = False,
     json: JsonOpt = False,
 ) -> None:
     """Delete the data of cancelled studies older than --older-than days (runs, results, tooth
-    histories, durability analyses) and every array blob nothing references; prints what it
-    removed (or, with --dry-run, would remove)."""
+    histories, durability analyses), every array blob nothing references and, with
+    --keys-older-than, old Idempotency-Key records; prints what it removed (or, with
+    --dry-run, would remove)."""
     from service import retention
     from service.db.migrations import upgrade_database
     from service.db.session import write_session
     from service.settings import Settings
 
-    if not math.isfinite(older_than):
-        fail(f"--older-than must be a finite number of days, not {older_than}")
+    for name, days in (("--older-than", older_than), ("--keys-older-than", keys_older_than)):
+        if days is not None and not math.isfinite(days):
+            fail(f"{name} must be a finite number of days, not {days}")
     settings = Settings()
     upgrade_database(settings)
-    before = datetime.now(UTC) - timedelta(days=older_than)
+    now = datetime.now(UTC)
+    keys_before = None if keys_older_than is None else now - timedelta(days=keys_older_than)
     with write_session(settings) as session:
-        studies, removed = retention.prune(session, before, dry_run=dry_run)
+        studies, removed = retention.prune(session, now - timedelta(days=older_than),
+                                           keys_before=keys_before, dry_run=dry_run)
         listed = [{"id": str(s.id), "name": s.name, "ended": _when(s.finished or s.created)}
                   for s in studies]
     if json:

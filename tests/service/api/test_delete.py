@@ -10,7 +10,7 @@ from datetime import UTC, datetime, timedelta
 from typing import Any
 
 import pytest
-from sqlalchemy import ForeignKey, select
+from sqlalchemy import ForeignKey, select, update
 from typer.testing import CliRunner
 
 from service.cli.main import app as cli
@@ -226,6 +226,39 @@ def test_admin_prune_removes_old_cancelled_studies_and_orphaned_blobs(api: Api) 
         recent, done, live}
     assert count(api.settings, models.LtcaDataset) == 1  # its file is referenced: kept
     assert _prune(api, "--older-than", "30", "--json")["removed"] == {}
+
+
+def test_admin_prune_deletes_old_idempotency_keys_only_when_asked(api: Api) -> None:
+    key = {"Idempotency-Key": "old-key"}
+    first = api.a.post("/designs", json=design_body(), headers=key)
+    assert first.status_code == 201
+    assert api.a.post("/designs", json=design_body(), headers=key).status_code == 200
+    fresh = api.a.post("/designs", json={**design_body(), "name": "fresh"},
+                       headers={"Idempotency-Key": "fresh-key"})
+    assert fresh.status_code == 201
+    with write_session(api.settings) as session:
+        session.execute(update(models.IdempotencyRecord).where(
+            models.IdempotencyRecord.key == "old-key").values(
+            created=datetime.now(UTC) - timedelta(days=40)))
+    assert "idempotency_records" not in _prune(api, "--older-than", "30", "--json")["removed"]
+    assert count(api.settings, models.IdempotencyRecord) == 2
+    dry = _prune(api, "--older-than", "30", "--keys-older-than", "30", "--dry-run", "--json")
+    assert dry["removed"] == {"idempotency_records": 1}
+    assert count(api.settings, models.IdempotencyRecord) == 2
+    text = _prune(api, "--older-than", "30", "--keys-older-than", "30")["text"]
+    assert text.rstrip().endswith("removed: 1 idempotency_records")
+    assert [r.key for r in _records(api)] == ["fresh-key"]
+    # the old key is free again: another body with it is a new request, not a 409
+    other = {**design_body(), "name": "another"}
+    assert api.a.post("/designs", json=other, headers={"Idempotency-Key": "fresh-key"}
+                      ).status_code == 409
+    again = api.a.post("/designs", json=other, headers=key)
+    assert again.status_code == 201 and again.json()["id"] != first.json()["id"]
+
+
+def _records(api: Api) -> list[models.IdempotencyRecord]:
+    with session_factory(api.settings)() as session:
+        return list(session.scalars(select(models.IdempotencyRecord)))
 
 
 def test_admin_prune_refuses_a_bad_age(api: Api) -> None:
