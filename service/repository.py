@@ -265,12 +265,6 @@ def get_study(*, session: Session, project_id: uuid.UUID, study_id: uuid.UUID) -
     return row if row is not None and row.project_id == project_id else None
 
 
-def get_study_by_idempotency_key(*, session: Session, project_id: uuid.UUID, key: str
-                                 ) -> Study | None:
-    query = select(Study).where(Study.project_id == project_id, Study.idempotency_key == key)
-    return session.scalars(query).one_or_none()
-
-
 def list_studies(*, session: Session, project_id: uuid.UUID, limit: int, offset: int
                  ) -> tuple[Sequence[Study], int]:
     """A page of the project's studies, newest first, and the total count."""
