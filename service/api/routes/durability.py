@@ -11,6 +11,7 @@ instead of queueing another (service.durability.request.equivalent_analysis).
 from __future__ import annotations
 
 import uuid
+from collections.abc import Callable
 from typing import Annotated, Any
 
 from fastapi import (
@@ -50,7 +51,7 @@ from service.durability.request import (
 from service.durability.results import damage_series, damage_table, stored_dynamic_factor_map
 from service.durability.targets import submit_durability
 from service.export import MEDIA_TYPES, encode
-from service.idempotency import Claim, Replay
+from service.idempotency import Replay
 from service.lifecycle import AnalysisState, lock_study
 from service.outbox import dispatch_pending
 from service.plots import durability_damage_figure, dynamic_factor_map_figure
@@ -116,9 +117,18 @@ def _location(response: Response, answer: DurabilityCreated) -> DurabilityCreate
 
 
 def _submit(session: Session, settings: Settings, background: BackgroundTasks,
-            response: Response, study: Study, run: Run | None, wanted: DurabilityRequest,
-            spec: dict[str, Any], claimed: Claim | None) -> DurabilityCreated:
-    """A new analysis (202), or the equivalent one that is live or succeeded (200)."""
+            request: Request, response: Response, project: Project,
+            idempotency_key: str | None, body: DurabilityRequest | None,
+            target: Callable[[], tuple[Study, Run | None]]) -> DurabilityCreated:
+    """A replay of the request's Idempotency-Key, a new analysis of ``target()`` (its study
+    and run; 202), or the equivalent one that is live or succeeded (200)."""
+    wanted = body or DurabilityRequest()
+    spec = canonical(wanted)
+    claimed = idempotent.begin(session, request, project, idempotency_key, spec)
+    if isinstance(claimed, Replay):
+        return _location(response, DurabilityCreated.model_validate(
+            idempotent.replayed(claimed, response)))
+    study, run = target()
     study = lock_study(session, study.id) or study  # one submission per target at a time
     existing = equivalent_analysis(session, study_id=study.id,
                                    run_id=run.id if run is not None else None, spec=spec)
@@ -153,18 +163,14 @@ def create_run_durability(run_id: uuid.UUID, request: Request, session: SessionD
     variant), equivalent torque, K_v per point, LDD/LRD, from the run's tooth histories; a
     worker computes it (poll ``GET /durability/{id}``). The same request for the run again
     answers 200 with the analysis queued, running or succeeded."""
-    wanted = body or DurabilityRequest()
-    spec = canonical(wanted)
-    claimed = idempotent.begin(session, request, project, idempotency_key, spec)
-    if isinstance(claimed, Replay):
-        return _location(response, DurabilityCreated.model_validate(
-            idempotent.replayed(claimed, response)))
-    run = repository.get_run(session=session, project_id=project.id, run_id=run_id)
-    if run is None:
-        raise not_found("run")
-    study = session.get_one(Study, run.study_id)
-    return _submit(session, settings, background, response, study, run, wanted, spec,
-                   claimed)
+    def target() -> tuple[Study, Run | None]:
+        run = repository.get_run(session=session, project_id=project.id, run_id=run_id)
+        if run is None:
+            raise not_found("run")
+        return session.get_one(Study, run.study_id), run
+
+    return _submit(session, settings, background, request, response, project,
+                   idempotency_key, body, target)
 
 
 @router.post("/studies/{study_id}/durability", status_code=status.HTTP_202_ACCEPTED,
@@ -179,17 +185,15 @@ def create_study_durability(study_id: uuid.UUID, request: Request, session: Sess
     the runs may vary ``operating.pinion_torque`` only); the K_v map spans the study's
     torque × speed points. The same request for the study again answers 200 with the
     analysis queued, running or succeeded."""
-    wanted = body or DurabilityRequest()
-    spec = canonical(wanted)
-    claimed = idempotent.begin(session, request, project, idempotency_key, spec)
-    if isinstance(claimed, Replay):
-        return _location(response, DurabilityCreated.model_validate(
-            idempotent.replayed(claimed, response)))
-    study = repository.get_study(session=session, project_id=project.id, study_id=study_id)
-    if study is None:
-        raise not_found("study")
-    return _submit(session, settings, background, response, study, None, wanted, spec,
-                   claimed)
+    def target() -> tuple[Study, Run | None]:
+        study = repository.get_study(session=session, project_id=project.id,
+                                     study_id=study_id)
+        if study is None:
+            raise not_found("study")
+        return study, None
+
+    return _submit(session, settings, background, request, response, project,
+                   idempotency_key, body, target)
 
 
 @router.get("/studies/{study_id}/durability", summary="List a study's durability analyses")
