@@ -35,7 +35,7 @@ from solver.nltv.outputs import (
     time_histories,
 )
 from solver.nltv.steady import SteadyState, kernel_inputs, solve_point
-from solver.nltv.sweep import Direction, Jump, Mode, SweepResult, dte_rms, sweep
+from solver.nltv.sweep import Direction, Jump, Mode, SweepResult, dte_rms, jumps_and_bands, sweep
 from solver.nltv.system import COAST_MODEL, NltvOptions, NltvSystem, StatusName, build_nltv_system
 from solver.nltv.tables import MeshTimeTables, StepEnds, tables_from_mean, tables_from_mesh
 from solver.vocabulary import REGIMES, Regime
@@ -68,6 +68,7 @@ __all__ = [
     "contact_force_array",
     "contact_state_array",
     "dte_rms",
+    "jumps_and_bands",
     "kernel_inputs",
     "mesh_harmonics",
     "solve_point",

@@ -16,7 +16,7 @@ The amplitude compared between sweeps is the RMS of the translational DTE fluctu
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -200,20 +200,46 @@ def sweep(
             for name, result in zip(names, pool.map(run, names), strict=True):
                 sweeps[name] = result
     amps = {k: np.array([dte_rms(system, s) for s in v]) for k, v in sweeps.items()}
-    jumps: list[Jump] = []
-    if mode == "continuation":
-        for name, amp in amps.items():
-            jumps += _jumps(name, f, amp)
-    bands: tuple[tuple[float, float], ...] = ()
-    if "up" in amps and "down" in amps:
-        up, down = amps["up"], amps["down"]
-        diff = np.abs(up - down) / np.maximum(np.maximum(up, down), 1e-300)
-        bands = _bands(f, diff > HYSTERESIS_TOLERANCE)
+    jumps, bands = jumps_and_bands(f, amps, continuation=mode == "continuation")
     return SweepResult(
         mode=mode,
         mesh_frequencies_hz=f,
         sweeps=sweeps,
         dte_rms=amps,
-        jumps=tuple(jumps),
+        jumps=jumps,
         hysteresis_hz=bands,
     )
+
+
+def jumps_and_bands(
+    mesh_frequencies_hz: FloatArray, amplitudes: Mapping[str, FloatArray], *, continuation: bool
+) -> tuple[tuple[Jump, ...], tuple[tuple[float, float], ...]]:
+    """Jumps and hysteresis bands of a sweep from its compared amplitudes.
+
+    Parameters
+    ----------
+    mesh_frequencies_hz : shape (n,), Hz, ascending
+    amplitudes : dict[str, ndarray shape (n,)]
+        Per sweep (``"independent"``, ``"up"``, ``"down"``) the compared amplitude in
+        ascending frequency (the DTE RMS, m, as :func:`sweep` uses).
+    continuation : bool
+        Jumps are looked for only along continuation sweeps (an amplitude ratio beyond
+        ``JUMP_RATIO`` between neighbours, in the sweep's own direction).
+
+    Returns
+    -------
+    jumps, hysteresis_hz
+        As in :class:`SweepResult`; bands only where both ``"up"`` and ``"down"`` are given.
+    """
+    f = np.asarray(mesh_frequencies_hz, dtype=np.float64)
+    jumps: list[Jump] = []
+    if continuation:
+        for name, amp in amplitudes.items():
+            jumps += _jumps(name, f, np.asarray(amp, dtype=np.float64))
+    bands: tuple[tuple[float, float], ...] = ()
+    if "up" in amplitudes and "down" in amplitudes:
+        up = np.asarray(amplitudes["up"], dtype=np.float64)
+        down = np.asarray(amplitudes["down"], dtype=np.float64)
+        diff = np.abs(up - down) / np.maximum(np.maximum(up, down), 1e-300)
+        bands = _bands(f, diff > HYSTERESIS_TOLERANCE)
+    return tuple(jumps), bands
