@@ -40,6 +40,11 @@ class Settings(BaseSettings):
         default=3000.0, gt=0, description="soft time limit of one task (a chunk fails past "
                                           "it; the hard limit is 60 s later)")
     nltv_workers: int = Field(default=1, gt=0, description="threads per sweep task")
+    browser_session_hours: float = Field(
+        default=12.0, gt=0, description="a web-browser sign-in (/ui/) lasts this long, h")
+    secure_cookies: bool = Field(
+        default=True, description="the /ui/ session cookie is Secure (sent over HTTPS and to "
+                                  "localhost only); false for plain HTTP on another host")
     metrics_token: SecretStr | None = Field(
         default=None, description="bearer token GET /metrics requires; unset: open like /health")
 

@@ -122,6 +122,22 @@ class IdempotencyRecord(Base):
     response: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
 
 
+class BrowserSession(Base):
+    """A signed-in browser of the web study browser (``service.web.sessions``).
+
+    The cookie holds a random secret; the row keeps only its SHA-256 (``secret_hash``), the
+    token it was opened with (the session ends when the token is revoked, expires or is
+    deleted), the per-session CSRF token its forms carry, and its expiry (UTC).
+    """
+
+    __tablename__ = "browser_sessions"
+    token_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("tokens.id", ondelete="CASCADE"),
+                                                index=True)
+    secret_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    csrf_token: Mapped[str] = mapped_column(String(64))
+    expires_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+
+
 class ArrayBlob(Base):
     """A compressed numpy array. ``sha256`` is of the raw (uncompressed) bytes."""
 

@@ -1,0 +1,190 @@
+"""A run's curves and figures of merit from its stored summary table.
+
+The workers store one summary row per operating point (``run_points``); a sweep's jumps and
+hysteresis bands are found again here from those rows with the solver's own rule
+(:func:`solver.nltv.jumps_and_bands`), and the scalar figures of merit a study table shows
+(maxima and where they occur, contact loss, jumps) are taken from the same curves. SI units.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from solver.nltv import jumps_and_bands
+
+#: The summary columns a curve carries (one list per column, ascending mesh frequency).
+CURVE_COLUMNS = ("mesh_frequency_hz", "dte_rms", "dte_peak_to_peak", "dynamic_force_rms",
+                 "dynamic_factor", "max_pair_force", "separation_fraction", "status", "regime",
+                 "point_index")
+#: Sweep directions in display order.
+DIRECTION_ORDER = ("independent", "up", "down", "lti")
+
+
+@dataclass(frozen=True)
+class Jump:
+    """A jump of a continuation sweep between two neighbouring mesh frequencies (Hz)."""
+
+    direction: str
+    from_hz: float
+    to_hz: float
+    ratio: float
+
+
+@dataclass(frozen=True)
+class RunCurves:
+    """A run's summary table per sweep direction, with its jumps and hysteresis bands.
+
+    ``curves[direction][column]`` is a list in ascending mesh frequency (None where a value
+    is undefined, e.g. a point that did not converge); ``bands_hz`` are (low, high) Hz.
+    """
+
+    curves: dict[str, dict[str, list[Any]]]
+    jumps: tuple[Jump, ...] = ()
+    bands_hz: tuple[tuple[float, float], ...] = ()
+
+    def as_json(self) -> dict[str, Any]:
+        return {"curves": self.curves,
+                "jumps": [vars(j) for j in self.jumps],
+                "bands_hz": [list(b) for b in self.bands_hz]}
+
+
+@dataclass(frozen=True)
+class RunKpis:
+    """Figures of merit of one run (None where the run has no such point).
+
+    Maxima are over every sweep direction; ``*_hz`` is the mesh frequency of the maximum;
+    ``contact_loss`` says whether any point lost contact (separation fraction > 0) and
+    ``contact_loss_band_hz`` spans those points; ``hysteresis_width_hz`` sums the bands;
+    ``points_not_periodic`` counts NLTV points that found no periodic steady state.
+    """
+
+    max_dte_rms: float | None = None
+    max_dte_rms_hz: float | None = None
+    max_dte_peak_to_peak: float | None = None
+    max_dte_peak_to_peak_hz: float | None = None
+    max_dynamic_force_rms: float | None = None
+    max_dynamic_factor: float | None = None
+    max_pair_force: float | None = None
+    max_separation_fraction: float | None = None
+    contact_loss: bool = False
+    contact_loss_band_hz: tuple[float, float] | None = None
+    jumps: int = 0
+    hysteresis_width_hz: float = 0.0
+    points: int = 0
+    points_not_periodic: int = 0
+
+    def as_json(self) -> dict[str, Any]:
+        out = dict(vars(self))
+        if self.contact_loss_band_hz is not None:
+            out["contact_loss_band_hz"] = list(self.contact_loss_band_hz)
+        return out
+
+
+#: The KPI columns a table of runs shows: (name, label, unit scale, unit).
+KPI_COLUMNS: tuple[tuple[str, str, float, str], ...] = (
+    ("max_dte_rms", "max DTE RMS", 1e6, "µm"),
+    ("max_dte_rms_hz", "at", 1.0, "Hz"),
+    ("max_dte_peak_to_peak", "max DTE p-p", 1e6, "µm"),
+    ("max_dynamic_force_rms", "max dyn. force RMS", 1e-3, "kN"),
+    ("max_dynamic_factor", "max dyn. factor", 1.0, ""),
+    ("max_pair_force", "max tooth-pair force", 1e-3, "kN"),
+    ("max_separation_fraction", "max separation", 1.0, ""),
+    ("jumps", "jumps", 1.0, ""),
+    ("hysteresis_width_hz", "hysteresis", 1.0, "Hz"),
+)
+
+
+def _number(value: Any) -> float | None:
+    if value is None:
+        return None
+    x = float(value)
+    return x if math.isfinite(x) else None
+
+
+def run_curves(rows: Iterable[Mapping[str, Any]], *, continuation: bool) -> RunCurves:
+    """Curves of one run from its summary rows (any order; each with the
+    :data:`CURVE_COLUMNS` and ``direction``); jumps along continuation sweeps and
+    hysteresis bands between up and down, by the solver's rule on the DTE RMS."""
+    grouped: dict[str, list[Mapping[str, Any]]] = {}
+    for row in rows:
+        grouped.setdefault(str(row["direction"]), []).append(row)
+    order = sorted(grouped, key=lambda d: (DIRECTION_ORDER.index(d)
+                                           if d in DIRECTION_ORDER else len(DIRECTION_ORDER), d))
+    curves: dict[str, dict[str, list[Any]]] = {}
+    for direction in order:
+        points = sorted(grouped[direction], key=lambda r: float(r["mesh_frequency_hz"]))
+        curves[direction] = {c: [(_number(p[c]) if c not in ("status", "regime") else p[c])
+                                 for p in points] for c in CURVE_COLUMNS}
+        curves[direction]["point_index"] = [int(p["point_index"]) for p in points]
+    jumps: tuple[Jump, ...] = ()
+    bands: tuple[tuple[float, float], ...] = ()
+    amplitudes = {d: np.array([np.nan if v is None else v for v in c["dte_rms"]], float)
+                  for d, c in curves.items() if d in ("up", "down", "independent")}
+    freqs = _common_frequencies(curves, amplitudes)
+    if freqs is not None:
+        found, bands = jumps_and_bands(freqs, amplitudes, continuation=continuation)
+        jumps = tuple(Jump(j.direction, j.from_hz, j.to_hz, j.ratio) for j in found)
+    return RunCurves(curves=curves, jumps=jumps, bands_hz=bands)
+
+
+def _common_frequencies(curves: Mapping[str, Mapping[str, list[Any]]],
+                        amplitudes: Mapping[str, np.ndarray]) -> np.ndarray | None:
+    """The mesh frequencies shared by every compared sweep, or None if they differ (a run
+    still running) or an amplitude is undefined."""
+    grids = [np.array(curves[d]["mesh_frequency_hz"], float) for d in amplitudes]
+    if not grids or any(g.size < 2 or g.shape != grids[0].shape for g in grids):
+        return None
+    if any(not np.array_equal(g, grids[0]) for g in grids[1:]):
+        return None
+    if any(not np.all(np.isfinite(a)) for a in amplitudes.values()):
+        return None
+    return grids[0]
+
+
+def _argmax(values: Sequence[float | None], freqs: Sequence[float | None]
+            ) -> tuple[float | None, float | None]:
+    best: tuple[float | None, float | None] = (None, None)
+    for v, f in zip(values, freqs, strict=True):
+        if v is not None and (best[0] is None or v > best[0]):
+            best = (v, f)
+    return best
+
+
+def run_kpis(curves: RunCurves) -> RunKpis:
+    """The figures of merit of a run's curves (see :class:`RunKpis`)."""
+    def pooled(column: str) -> tuple[list[float | None], list[float | None]]:
+        values: list[float | None] = []
+        freqs: list[float | None] = []
+        for curve in curves.curves.values():
+            values += curve[column]
+            freqs += curve["mesh_frequency_hz"]
+        return values, freqs
+
+    out: dict[str, Any] = {}
+    for name, column in (("max_dte_rms", "dte_rms"), ("max_dte_peak_to_peak", "dte_peak_to_peak"),
+                         ("max_dynamic_force_rms", "dynamic_force_rms"),
+                         ("max_dynamic_factor", "dynamic_factor"),
+                         ("max_pair_force", "max_pair_force"),
+                         ("max_separation_fraction", "separation_fraction")):
+        value, at = _argmax(*pooled(column))
+        out[name] = value
+        if name in ("max_dte_rms", "max_dte_peak_to_peak"):
+            out[name + "_hz"] = at
+    separation, freqs = pooled("separation_fraction")
+    lost = [f for s, f in zip(separation, freqs, strict=True)
+            if s is not None and s > 0 and f is not None]
+    statuses, _ = pooled("status")
+    return RunKpis(
+        **out,
+        contact_loss=bool(lost),
+        contact_loss_band_hz=(min(lost), max(lost)) if lost else None,
+        jumps=len(curves.jumps),
+        hysteresis_width_hz=float(sum(hi - lo for lo, hi in curves.bands_hz)),
+        points=len(statuses),
+        points_not_periodic=sum(1 for s in statuses if s in ("non_periodic", "max_cycles")),
+    )
