@@ -121,29 +121,23 @@ def run_curves(rows: Iterable[Mapping[str, Any]], *, continuation: bool) -> RunC
         curves[direction] = {c: [(_number(p[c]) if c not in ("status", "regime") else p[c])
                                  for p in points] for c in CURVE_COLUMNS}
         curves[direction]["point_index"] = [int(p["point_index"]) for p in points]
-    jumps: tuple[Jump, ...] = ()
+    jumps: list[Jump] = []
+    amplitudes: dict[str, np.ndarray] = {}
+    for direction, curve in curves.items():
+        amp = np.array([np.nan if v is None else v for v in curve["dte_rms"]], float)
+        freqs = np.array(curve["mesh_frequency_hz"], float)
+        if direction not in ("up", "down", "independent") or not np.all(np.isfinite(amp)):
+            continue
+        amplitudes[direction] = amp
+        if freqs.size >= 2:  # each sweep's jumps along its own points, even while running
+            found, _ = jumps_and_bands(freqs, {direction: amp}, continuation=continuation)
+            jumps += [Jump(j.direction, j.from_hz, j.to_hz, j.ratio) for j in found]
     bands: tuple[tuple[float, float], ...] = ()
-    amplitudes = {d: np.array([np.nan if v is None else v for v in c["dte_rms"]], float)
-                  for d, c in curves.items() if d in ("up", "down", "independent")}
-    freqs = _common_frequencies(curves, amplitudes)
-    if freqs is not None:
-        found, bands = jumps_and_bands(freqs, amplitudes, continuation=continuation)
-        jumps = tuple(Jump(j.direction, j.from_hz, j.to_hz, j.ratio) for j in found)
-    return RunCurves(curves=curves, jumps=jumps, bands_hz=bands)
-
-
-def _common_frequencies(curves: Mapping[str, Mapping[str, list[Any]]],
-                        amplitudes: Mapping[str, np.ndarray]) -> np.ndarray | None:
-    """The mesh frequencies shared by every compared sweep, or None if they differ (a run
-    still running) or an amplitude is undefined."""
-    grids = [np.array(curves[d]["mesh_frequency_hz"], float) for d in amplitudes]
-    if not grids or any(g.size < 2 or g.shape != grids[0].shape for g in grids):
-        return None
-    if any(not np.array_equal(g, grids[0]) for g in grids[1:]):
-        return None
-    if any(not np.all(np.isfinite(a)) for a in amplitudes.values()):
-        return None
-    return grids[0]
+    if "up" in amplitudes and "down" in amplitudes:
+        up_hz = curves["up"]["mesh_frequency_hz"]
+        if up_hz == curves["down"]["mesh_frequency_hz"]:  # both complete over the same points
+            _, bands = jumps_and_bands(np.array(up_hz, float), amplitudes, continuation=False)
+    return RunCurves(curves=curves, jumps=tuple(jumps), bands_hz=bands)
 
 
 def _argmax(values: Sequence[float | None], freqs: Sequence[float | None]
@@ -178,7 +172,7 @@ def run_kpis(curves: RunCurves) -> RunKpis:
     separation, freqs = pooled("separation_fraction")
     lost = [f for s, f in zip(separation, freqs, strict=True)
             if s is not None and s > 0 and f is not None]
-    statuses, _ = pooled("status")
+    statuses = [s for curve in curves.curves.values() for s in curve["status"]]
     return RunKpis(
         **out,
         contact_loss=bool(lost),
@@ -186,5 +180,5 @@ def run_kpis(curves: RunCurves) -> RunKpis:
         jumps=len(curves.jumps),
         hysteresis_width_hz=float(sum(hi - lo for lo, hi in curves.bands_hz)),
         points=len(statuses),
-        points_not_periodic=sum(1 for s in statuses if s in ("non_periodic", "max_cycles")),
+        points_not_periodic=sum(s in ("non_periodic", "max_cycles") for s in statuses),
     )
