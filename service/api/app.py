@@ -16,6 +16,7 @@ from starlette.middleware.gzip import GZipMiddleware
 
 from service.api.authgate import AuthGate
 from service.api.deps import SettingsDep
+from service.api.docs import install_docs
 from service.api.errors import register_error_handlers
 from service.api.metrics import install_metrics
 from service.api.middleware import BodyLimitMiddleware, DatabaseOutageMiddleware
@@ -25,6 +26,7 @@ from service.export import hypodyn_version
 from service.schemas.common import Message, ValidationProblem
 from service.schemas.health import DatabaseHealth, Health
 from service.settings import Settings
+from service.web.routes import install_web
 
 log = logging.getLogger(__name__)
 
@@ -90,7 +92,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     """The hypodyn API for ``settings`` (default: from the environment, ``HYPODYN_*``)."""
     settings = settings if settings is not None else Settings()
     app = FastAPI(title="hypodyn", version=hypodyn_version(), description=DESCRIPTION,
-                  openapi_tags=TAGS, generate_unique_id_function=_unique_id)
+                  openapi_tags=TAGS, generate_unique_id_function=_unique_id,
+                  docs_url=None, redoc_url=None)  # served offline by install_docs
     app.state.settings = settings
     # innermost: large JSON answers (a results summary) gzip-compressed for clients that ask
     app.add_middleware(GZipMiddleware, minimum_size=GZIP_MIN_BYTES, compresslevel=GZIP_LEVEL)
@@ -108,6 +111,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     api.include_router(durability.router)
     app.include_router(api)
     app.include_router(_health_router())
+    install_web(app)  # the study browser under /ui/ (service.web)
+    install_docs(app)  # /docs and /redoc with packaged assets (service.api.docs)
     install_metrics(app, settings)  # GET /metrics; its timing middleware is the outermost
     return app
 

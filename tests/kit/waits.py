@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 import uuid
+from typing import Any
 
 from sqlalchemy import select
 
@@ -24,6 +25,19 @@ def wait_for_study(settings: Settings, study_id: uuid.UUID, timeout: float = 60.
             return state
         assert time.monotonic() < deadline, f"study still {state} after {timeout} s"
         time.sleep(0.05)
+
+
+def wait_for_state(client: Any, path: str, done: tuple[str, ...], timeout: float,
+                   poll: float = 0.05) -> dict[str, Any]:
+    """GET ``path`` with ``client`` (an httpx or test client) until its ``state`` is one of
+    ``done``; the body (AssertionError naming the last body after ``timeout`` s)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        body: dict[str, Any] = client.get(path).json()
+        if body["state"] in done:
+            return body
+        assert time.monotonic() < deadline, body
+        time.sleep(poll)
 
 
 def assert_exactly_once(settings: Settings, study_id: uuid.UUID, points_per_run: int) -> None:

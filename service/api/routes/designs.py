@@ -15,6 +15,7 @@ from service.api.idempotent import IdempotencyKey
 from service.idempotency import Replay
 from service.schemas.common import Message, Page
 from service.schemas.designs import DesignRead, DesignSummary
+from service.schemas.examples import DESIGN_EXAMPLES
 from solver.design import Design
 
 router = APIRouter(prefix="/designs", tags=["designs"])
@@ -30,7 +31,8 @@ IN_USE = "queued or running work uses the resource (the detail says which)"
     responses=idempotent.responses(DesignRead, "the same design existed already"),
 )
 def create_design(
-    design: Annotated[Design, Body(description="the design, SI units (solver.design.Design)")],
+    design: Annotated[Design, Body(description="the design, SI units (solver.design.Design)",
+                                   openapi_examples=DESIGN_EXAMPLES)],
     request: Request,
     session: SessionDep,
     project: CurrentProject,

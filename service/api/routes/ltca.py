@@ -22,6 +22,11 @@ from service.db.session import write_session
 from service.idempotency import Replay
 from service.repository import mesh_parameters_body as mesh_body
 from service.schemas.common import Message, Page, QueryName, QueryNote, QueryNumber, QueryVersion
+from service.schemas.examples import (
+    LTCA_NOTES_EXAMPLES,
+    LTCA_SOURCE_TOOL_EXAMPLES,
+    LTCA_SOURCE_VERSION_EXAMPLES,
+)
 from service.schemas.ltca import LtcaDatasetRead, MeshParametersRead
 from solver.design import parse_design
 from solver.errors import LtcaFormatError, SolverInputError
@@ -42,7 +47,8 @@ MEDIA_FORMATS: dict[str, LtcaFileFormat] = {
 _UPLOAD_BODY = {
     "required": True,
     "description": "an LTCA file in the neutral format hypodyn-ltca 1, as the raw body or as "
-                   "the multipart field `file`",
+                   "the multipart field `file` (`hypodyn ltca synth DESIGN.json --out "
+                   "ltca.csv` writes one from the built-in LTCA)",
     "content": {
         "text/csv": {"schema": {"type": "string"}},
         "application/json": {"schema": {"type": "object"}},
@@ -133,12 +139,15 @@ def upload_ltca(
     upload: Annotated[Upload, Depends(read_upload)],
     response: Response,
     source_tool: Annotated[QueryName | None, Query(
-        max_length=200, description="program that produced the data (default: the file's)")
+        max_length=200, description="program that produced the data (default: the file's)",
+        openapi_examples=LTCA_SOURCE_TOOL_EXAMPLES)
     ] = None,
     source_version: Annotated[QueryVersion | None, Query(
-        max_length=100, description="its version (default: the file's)")] = None,
+        max_length=100, description="its version (default: the file's)",
+        openapi_examples=LTCA_SOURCE_VERSION_EXAMPLES)] = None,
     notes: Annotated[QueryNote | None, Query(
-        max_length=10_000, description="provenance notes (default: the file's)")] = None,
+        max_length=10_000, description="provenance notes (default: the file's)",
+        openapi_examples=LTCA_NOTES_EXAMPLES)] = None,
     idempotency_key: IdempotencyKey = None,
 ) -> LtcaDatasetRead:
     """Validate the file against the design (tooth counts, roll grid, normals, positions, …)

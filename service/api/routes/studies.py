@@ -5,8 +5,9 @@ outbox (service.outbox)."""
 from __future__ import annotations
 
 import uuid
+from typing import Annotated
 
-from fastapi import APIRouter, BackgroundTasks, Request, Response, status
+from fastapi import APIRouter, BackgroundTasks, Body, Request, Response, status
 from sqlalchemy.orm import Session
 
 from service import repository, retention
@@ -20,6 +21,7 @@ from service.idempotency import Replay
 from service.lifecycle import cancel_study, resubmit_failed, study_progress
 from service.outbox import dispatch_pending
 from service.schemas.common import Message, Page
+from service.schemas.examples import STUDY_EXAMPLES
 from service.schemas.studies import (
     ResubmitResult,
     StudyCreate,
@@ -58,7 +60,7 @@ def _read(session: Session, study: Study) -> StudyRead:
     responses=idempotent.responses(StudyCreated),
 )
 def create_study(
-    body: StudyCreate,
+    body: Annotated[StudyCreate, Body(openapi_examples=STUDY_EXAMPLES)],
     request: Request,
     session: SessionDep,
     settings: SettingsDep,
