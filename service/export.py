@@ -166,3 +166,20 @@ def encode(table: pa.Table, fmt: ExportFormat, comments: Iterable[str] = ()) -> 
             buf.write(f"# {line}\n".encode())
         pa_csv.write_csv(table, buf)
     return buf.getvalue()
+
+
+def study_points_file(study: Study, design: Design, points: Iterable[tuple[RunPoint, Run]],
+                      fmt: ExportFormat) -> tuple[bytes, str]:
+    """The points export of ``study`` (rows of :func:`point_record`, provenance in the
+    metadata) encoded as ``fmt``, and its file name."""
+    table = points_table((point_record(p, r) for p, r in points), provenance(study, design))
+    return encode(table, fmt), f"study-{study.id}-points.{fmt}"
+
+
+def study_tooth_histories_file(
+    study: Study, design: Design,
+    histories: Iterable[tuple[Run, ToothHistory, npt.NDArray[np.float64]]],
+) -> tuple[bytes, str]:
+    """The tooth-histories export of ``study`` as Parquet, and its file name."""
+    table = tooth_histories_table(histories, provenance(study, design))
+    return encode(table, "parquet"), f"study-{study.id}-tooth-histories.parquet"

@@ -18,6 +18,7 @@ from typing import Literal
 import numpy as np
 from sqlalchemy.orm import Session
 
+from service import repository
 from service.db import models
 from service.design_paths import FieldPathError, ParameterValue, field_kind, with_parameters
 from service.doe import DOE_METHODS
@@ -27,6 +28,9 @@ from service.settings import Settings
 from service.study_spec import AnalysisSpec, SpaceSpec, StudySpec, StudySpecError
 from solver.design import Design, parse_design
 from solver.errors import SolverInputError
+from solver.ltca.format import loads
+from solver.mesh_params import MeshTable
+from solver.mesh_source import resolve_mesh
 from solver.vocabulary import PointDirection
 
 # --------------------------------------------------------------------------------------------
@@ -186,3 +190,44 @@ def submit_study(session: Session, *, project_id: uuid.UUID, design: models.Desi
         enqueue_chunk(session, run, 0)
     session.flush()
     return study
+
+
+# --------------------------------------------------------------------------------------------
+# A run's mesh, for display
+# --------------------------------------------------------------------------------------------
+
+
+def mesh_tables(session: Session, study: models.Study,
+                parameters: dict[str, ParameterValue] | None = None
+                ) -> tuple[MeshTable, MeshTable]:
+    """The single- and multi-point mesh tables of ``study``'s design with ``parameters`` set
+    (None: the base design), from the study's mesh source at its torque, as a run
+    synthesizes them (:func:`solver.mesh_source.resolve_mesh`; milliseconds).
+
+    Raises
+    ------
+    StudySpecError
+        At ``spec.mesh`` when the mesh source has no roll-angle table (the design's constant
+        mesh) or its LTCA dataset is gone; at ``space (…)`` for a variant the design cannot
+        take.
+    SolverInputError
+        When the data cannot give the mesh (no load case at the torque, …).
+    """
+    spec = StudySpec.model_validate(study.spec)
+    if spec.mesh.kind not in ("builtin", "ltca"):
+        raise StudySpecError("spec.mesh", f"mesh source {spec.mesh.kind!r} has no roll-angle "
+                                          "table")
+    design = parse_design(session.get_one(models.Design, study.design_id).body)
+    if parameters:
+        design = variant_of(design, parameters)
+    data = None
+    if spec.mesh.kind == "ltca":
+        dataset = session.get(models.LtcaDataset, spec.mesh.ltca_dataset_id)
+        if dataset is None:
+            raise StudySpecError("spec.mesh", "the study's LTCA dataset has been deleted")
+        data = loads(repository.ltca_text(session=session, dataset=dataset), design)
+    single, multi = (resolve_mesh(design, spec.mesh.kind, ltca=data, model=model,
+                                  torque=spec.mesh.torque).table
+                     for model in ("single", "multi"))
+    assert single is not None and multi is not None  # builtin and ltca meshes are tables
+    return single, multi

@@ -66,6 +66,46 @@ def damage_series(rows: Iterable[models.DurabilityDamage], miner: str) -> list[D
             for (m, f, mode), teeth in groups.items()]
 
 
+@dataclass(frozen=True)
+class WorstTooth:
+    """A Miner variant, member, flank and mode's most damaged tooth (the lowest safety factor
+    on a tie): its damage per block and life (h; None: infinite), and over all the group's
+    teeth the least safety factor (None: infinite), the largest stress (Pa) and whether each
+    passed the static check."""
+
+    miner: str
+    member: str
+    flank: str
+    mode: str
+    tooth: int
+    damage_per_block: float
+    life_h: float | None
+    safety_factor: float | None
+    max_stress_pa: float
+    static_ok: bool
+    teeth: int
+
+
+def worst_teeth(rows: Iterable[models.DurabilityDamage]) -> list[WorstTooth]:
+    """One :class:`WorstTooth` per Miner variant, member, flank and mode, in the damage table's
+    order (Miner variant, pinion before gear, drive before coast, bending before contact)."""
+    groups: dict[tuple[str, str, str, str], list[models.DurabilityDamage]] = {}
+    for r in rows:
+        groups.setdefault((r.miner, r.member, r.flank, r.mode), []).append(r)
+    out = []
+    for key in sorted(groups, key=lambda k: (k[0], k[1] != "pinion", k[2] != "drive", k[3])):
+        teeth = groups[key]
+        top = max(teeth, key=lambda r: (r.damage_per_block,
+                                        -(math.inf if r.safety_factor is None
+                                          else r.safety_factor), -r.tooth))
+        factors = [r.safety_factor for r in teeth if r.safety_factor is not None]
+        out.append(WorstTooth(*key, tooth=top.tooth, damage_per_block=top.damage_per_block,
+                              life_h=top.life_h, safety_factor=min(factors) if factors else None,
+                              max_stress_pa=max(r.max_stress_pa for r in teeth),
+                              static_ok=all(r.static_ok for r in teeth), teeth=len(teeth)))
+    return out
+
+
 def export_record(row: models.DurabilityDamage) -> dict[str, Any]:
     """A damage row for export: NULL back to +inf where it stands for infinity."""
     record = {c: getattr(row, c) for c in DAMAGE_COLUMNS}

@@ -64,7 +64,9 @@ from service.schemas.durability import (
     KvPointRead,
     LoadDistributionRead,
 )
+from service.schemas.examples import DURABILITY_EXAMPLES
 from service.settings import Settings
+from service.study_report import study_title
 from solver.vocabulary import ExportFormat, Flank, Member
 from solver.vocabulary import FailureMode as Mode
 from solver.vocabulary import MinerVariant as Miner
@@ -79,7 +81,7 @@ NOT_READY: dict[int | str, dict[str, Any]] = {
     409: {"model": Message, "description": "the analysis has not succeeded (yet)"}}
 RequestBody = Annotated[DurabilityRequest | None, Body(
     description="duty cycle, material, stress factors, required life, wear; {} or no body "
-                "takes every default")]
+                "takes every default", openapi_examples=DURABILITY_EXAMPLES)]
 
 
 def _analysis_or_404(session: Session, project: Project, analysis_id: uuid.UUID
@@ -327,7 +329,8 @@ def damage_png(analysis_id: uuid.UUID, session: SessionDep, project: CurrentProj
                 .get("name", "material"))
     figure = durability_damage_figure(damage_series(rows, chosen),
                                       block_duration_s=analysis.summary["block_duration_s"],
-                                      material=f"{material}, Miner {chosen}")
+                                      material=f"{material}, Miner {chosen}",
+                                      title=f"Durability: {_analysed(session, analysis)}")
     return png_response(figure)
 
 
@@ -337,4 +340,13 @@ def kv_map_png(analysis_id: uuid.UUID, session: SessionDep, project: CurrentProj
                ) -> Response:
     analysis = _succeeded(session, project, analysis_id)
     assert analysis.summary is not None
-    return png_response(dynamic_factor_map_figure(stored_dynamic_factor_map(analysis.summary)))
+    return png_response(dynamic_factor_map_figure(stored_dynamic_factor_map(analysis.summary),
+                                                  title=f"K_v map: {_analysed(session, analysis)}"))
+
+
+def _analysed(session: Session, analysis: DurabilityAnalysis) -> str:
+    """What an analysis' plots show: ``study 'name'`` or ``run 2 of study 'name'``."""
+    study = session.get_one(Study, analysis.study_id)
+    run = session.get(Run, analysis.run_id) if analysis.run_id is not None else None
+    named = study_title(study)
+    return named if run is None else f"run {run.index} of {named}"

@@ -17,17 +17,10 @@ from service.api.caching import json_rows
 from service.api.deps import MAX_INT32, CurrentProject, Limit, Offset, SessionDep
 from service.api.errors import not_found, problem, unprocessable
 from service.db.models import Design, Project, Run, RunPoint, Study
-from service.export import (
-    MEDIA_TYPES,
-    encode,
-    point_record,
-    points_table,
-    provenance,
-    tooth_histories_table,
-)
+from service.export import MEDIA_TYPES, study_points_file, study_tooth_histories_file
 from service.lifecycle import RunState
-from service.plots import run_points_figure, tooth_history_figure
-from service.schemas.common import FILTER_MAX, Page, QueryFilter, QueryWord
+from service.plots import run_points_figure, run_subtitle, tooth_history_figure
+from service.schemas.common import FILTER_MAX, Page, QueryFilter, QueryName, QueryWord
 from service.schemas.results import (
     TOOTH_HISTORY_COLUMNS,
     PointFilter,
@@ -37,6 +30,12 @@ from service.schemas.results import (
     ToothHistoryRead,
 )
 from service.schemas.runs import RunRead
+from service.study_report import (
+    ReportInputError,
+    render_study_report,
+    study_overlay,
+    study_title,
+)
 from solver.vocabulary import ExportFormat
 
 router = APIRouter()
@@ -196,11 +195,6 @@ def tooth_history(run_id: uuid.UUID, session: SessionDep, project: CurrentProjec
                             n_samples=samples.shape[0], units=TOOTH_HISTORY_COLUMNS, **arrays)
 
 
-def _export_meta(session: Session, study: Study) -> dict[str, str]:
-    design = session.get_one(Design, study.design_id)
-    return provenance(study, design)
-
-
 def _download(content: bytes, fmt: ExportFormat, filename: str) -> Response:
     return Response(content, media_type=MEDIA_TYPES[fmt],
                     headers={"Content-Disposition": f'attachment; filename="{filename}"'})
@@ -209,10 +203,10 @@ def _download(content: bytes, fmt: ExportFormat, filename: str) -> Response:
 def _points_export(session: Session, project: Project, study_id: uuid.UUID,
                    fmt: ExportFormat) -> Response:
     study = _study_or_404(session, project, study_id)
-    records = (point_record(p, r) for p, r in
-               repository.iter_study_points(session=session, study=study))
-    table = points_table(records, _export_meta(session, study))
-    return _download(encode(table, fmt), fmt, f"study-{study.id}-points.{fmt}")
+    content, filename = study_points_file(
+        study, session.get_one(Design, study.design_id),
+        repository.iter_study_points(session=session, study=study), fmt)
+    return _download(content, fmt, filename)
 
 
 _EXPORT = {"content": {"application/vnd.apache.parquet": {}, "text/csv": {}},
@@ -241,11 +235,10 @@ def export_csv(study_id: uuid.UUID, session: SessionDep, project: CurrentProject
 def export_tooth_histories(study_id: uuid.UUID, session: SessionDep, project: CurrentProject
                            ) -> Response:
     study = _study_or_404(session, project, study_id)
-    table = tooth_histories_table(
-        repository.iter_study_tooth_histories(session=session, study=study),
-        _export_meta(session, study))
-    return _download(encode(table, "parquet"), "parquet",
-                     f"study-{study.id}-tooth-histories.parquet")
+    content, filename = study_tooth_histories_file(
+        study, session.get_one(Design, study.design_id),
+        repository.iter_study_tooth_histories(session=session, study=study))
+    return _download(content, "parquet", filename)
 
 
 def png_response(fig: Figure) -> Response:
@@ -269,8 +262,8 @@ def frequency_response_png(run_id: uuid.UUID, session: SessionDep, project: Curr
     for p in points:
         by_direction.setdefault(p.direction, []).append(_point(p))
     series = {d: [p.model_dump() for p in ps] for d, ps in by_direction.items()}
-    title = f"run {run.index} of study {run.study_id}"
-    return png_response(run_points_figure(series, title=title))
+    return png_response(run_points_figure(series, title=f"Sweep: {study_title(run.study)}",
+                                          subtitle=run_subtitle(run.index, run.parameters)))
 
 
 @router.get("/runs/{run_id}/plots/tooth-history.png", tags=["results"],
@@ -287,4 +280,51 @@ def tooth_history_png(run_id: uuid.UUID, session: SessionDep, project: CurrentPr
     samples = repository.tooth_history_array(session=session, history=history)
     return png_response(tooth_history_figure(samples[:, 1], samples[:, 2], samples[:, 3],
                                              pair=history.pair,
-                                             mesh_frequency_hz=history.mesh_frequency_hz))
+                                             mesh_frequency_hz=history.mesh_frequency_hz,
+                                             direction=history.direction,
+                                             title=f"Tooth-pair force: {study_title(run.study)}",
+                                             subtitle=run_subtitle(run.index, run.parameters)))
+
+
+@router.get("/studies/{study_id}/plots/sweep-overlay.png", tags=["results"],
+            response_class=Response, responses=PNG,
+            summary="Every run's DTE, dynamic force, dynamic factor and tooth-pair force "
+                    "against mesh frequency, overlaid")
+def sweep_overlay_png(study_id: uuid.UUID, session: SessionDep, project: CurrentProject,
+                      color_by: Annotated[QueryName | None, Query(
+                          description="parameter path that colours the runs (default the "
+                                      "first varied parameter), e.g. operating.pinion_torque, "
+                                      "or `run index`")
+                      ] = None) -> Response:
+    """One line per run and sweep direction (up solid, down dashed), coloured by the run's
+    ``color_by`` value; jumps marked, hysteresis bands shaded. 404 while no run has results;
+    422 for a ``color_by`` the runs do not have."""
+    study = _study_or_404(session, project, study_id)
+    try:
+        figure = study_overlay(session, study, color_by)
+    except ReportInputError as exc:
+        raise unprocessable([problem(exc.field, str(exc))]) from None
+    except LookupError:
+        raise not_found("study results") from None
+    return png_response(figure)
+
+
+@router.get("/studies/{study_id}/report.html", tags=["results"], response_class=Response,
+            summary="A self-contained HTML report of a study for a design review",
+            responses={200: {"content": {"text/html": {}},
+                             "description": "one HTML file, images inlined, no external "
+                                            "reference"}})
+def study_report_html(study_id: uuid.UUID, session: SessionDep, project: CurrentProject
+                      ) -> Response:
+    """Provenance (design hash, solver version, mesh and LTCA source), the mesh parameters,
+    the sweep overlays with jumps, the runs and their figures of merit, and the K_v map and
+    damage table of the newest succeeded durability analysis of the study."""
+    study = _study_or_404(session, project, study_id)
+    html = render_study_report(session, study)
+    return Response(html, media_type="text/html; charset=utf-8", headers={
+        "Content-Disposition": f'attachment; filename="{report_filename(study)}"'})
+
+
+def report_filename(study: Study) -> str:
+    """``hypodyn-study-<first 8 hex digits of the id>.html``."""
+    return f"hypodyn-study-{str(study.id)[:8]}.html"

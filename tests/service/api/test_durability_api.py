@@ -12,7 +12,6 @@ import importlib.metadata
 import io
 import json
 import math
-import time
 import uuid
 from collections.abc import Iterator
 from typing import Any
@@ -26,6 +25,7 @@ from service.db.models import Run, Study, ToothHistory
 from service.db.session import session_factory, write_session
 from tests.kit.api import Api
 from tests.kit.factories import design_body
+from tests.kit.waits import wait_for_state
 from worker.embedded import start_embedded_pool, stop_embedded_pool
 
 pytestmark = pytest.mark.integration
@@ -53,13 +53,7 @@ def pool(api: Api) -> Iterator[Api]:
 
 
 def _wait(client: TestClient, path: str, done: tuple[str, ...]) -> dict[str, Any]:
-    deadline = time.monotonic() + TIMEOUT_S
-    while True:
-        body: dict[str, Any] = client.get(path).json()
-        if body["state"] in done:
-            return body
-        assert time.monotonic() < deadline, body
-        time.sleep(0.05)
+    return wait_for_state(client, path, done, TIMEOUT_S, poll=0.05)
 
 
 def _submit_study(api: Api, spec: dict[str, Any] = SPEC) -> str:
