@@ -15,7 +15,11 @@ COPY service ./service
 COPY worker ./worker
 # the project itself, nothing resolved again; then check the lock covered its requirements
 RUN pip install --no-cache-dir --no-deps . && pip check && python -c "import psycopg"
-RUN useradd --create-home hypodyn
+# the embedded data folder (SQLite) of an image run alone; docker-compose points every process
+# at PostgreSQL instead. Commands other than create-project refuse a missing data folder.
+RUN useradd --create-home hypodyn && mkdir /data && chown hypodyn /data
+ENV HYPODYN_DATA_DIR=/data
+VOLUME /data
 USER hypodyn
 EXPOSE 8000
 CMD ["hypodyn", "serve", "--host", "0.0.0.0", "--port", "8000"]

@@ -478,15 +478,29 @@ class HypodynClient:
         return result
 
     def wait(self, study_id: str, timeout: float = 600.0, poll: float = 0.5,
-             max_poll: float = 10.0) -> dict[str, Any]:
+             max_poll: float = 10.0,
+             on_update: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
         """Poll until the study is completed, failed or cancelled, first after ``poll`` s,
         then less often, at most every ``max_poll`` s (``TimeoutError`` after ``timeout``
-        seconds); the final study."""
-        return self._poll(lambda: self.study(study_id),
-                          lambda s: s["state"] in TERMINAL_STUDY_STATES, f"study {study_id}",
-                          timeout, poll, max_poll)
+        seconds); the final study. ``on_update`` gets every study fetched (a progress bar)."""
+
+        def fetch() -> dict[str, Any]:
+            study = self.study(study_id)
+            if on_update is not None:
+                on_update(study)
+            return study
+
+        return self._poll(fetch, lambda s: s["state"] in TERMINAL_STUDY_STATES,
+                          f"study {study_id}", timeout, poll, max_poll)
+
+    def studies(self) -> list[dict[str, Any]]:
+        """The project's studies (summaries without their specs), newest first (every
+        page)."""
+        return self._all("/studies")
 
     def cancel(self, study_id: str) -> dict[str, Any]:
+        """Request cancellation of the study (runs no worker holds stop now, running ones at
+        their next chunk); the study."""
         result: dict[str, Any] = self._json("POST", f"/studies/{study_id}/cancel")
         return result
 
@@ -533,6 +547,11 @@ class HypodynClient:
             params={"point": point, "pair": pair, "direction": direction})
         return result
 
+    def run_plot(self, run_id: str, path: Path | None = None) -> bytes:
+        """PNG of a run's sweep: DTE, dynamic force, dynamic factor and separation against
+        mesh frequency; written to ``path`` when given."""
+        return self._download(f"/runs/{run_id}/plots/frequency-response.png", path)
+
     def export(self, study_id: str, path: Path | None = None,
                fmt: ExportFormat | None = None) -> bytes:
         """The bulk export of a study's points (Parquet or CSV; default from ``path``'s
@@ -544,6 +563,11 @@ class HypodynClient:
     def export_tooth_histories(self, study_id: str, path: Path | None = None) -> bytes:
         """Every tooth history of a study, as Parquet (long format)."""
         return self._download(f"/studies/{study_id}/tooth-histories.parquet", path)
+
+    def report(self, study_id: str, path: Path | None = None) -> bytes:
+        """The study's design-review report: one self-contained HTML file (UTF-8), written
+        to ``path`` when given."""
+        return self._download(f"/studies/{study_id}/report.html", path)
 
     def _download(self, url: str, path: Path | None) -> bytes:
         content = self._request("GET", url).content

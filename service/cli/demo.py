@@ -71,13 +71,19 @@ def run_demo(out: Path, as_json: bool = False) -> dict[str, Any]:
         speeds = np.linspace(0.0, 6000.0, 25) * 2 * np.pi / 60
         camp = campbell(models["multi-point"], speeds)
         status.update("plots")
-        save_figure(mesh_parameters_figure(single, multi), out / "mesh-parameters.png")
+        named = f"design '{design.name}'"
+        at = f"built-in LTCA, {t_nom:g} N·m pinion torque"
+        save_figure(mesh_parameters_figure(single, multi, title=f"Mesh parameters: {named}"),
+                    out / "mesh-parameters.png")
         save_figure(
-            frequency_response_figure(frf, [f"pair {p}" for p in multi.pairs]),
+            frequency_response_figure(frf, [f"pair {p}" for p in multi.pairs],
+                                      title=f"Frequency response (LTI): {named}", subtitle=at),
             out / "frequency-response.png",
         )
-        save_figure(modes_figure(modal["multi-point"]), out / "modes.png")
-        save_figure(campbell_figure(camp, design.teeth.pinion), out / "campbell.png")
+        save_figure(modes_figure(modal["multi-point"], title=f"Natural frequencies: {named}",
+                                 subtitle=f"multi-point mesh, {at}"), out / "modes.png")
+        save_figure(campbell_figure(camp, design.teeth.pinion, title=f"Campbell diagram: {named}",
+                                    subtitle=f"multi-point mesh, {at}"), out / "campbell.png")
         for k, fr in frf.items():
             mean = single.mean() if k == "single-point" else multi.mean()
             (out / f"lti-{k}.csv").write_text(frequency_table_csv(fr, mean), encoding="utf-8")

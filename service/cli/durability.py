@@ -21,6 +21,7 @@ import typer
 from service.cli.common import err_console, fail, load_design, print_json, read_text, save_figure
 from service.durability.defaults import DEFAULT_BLOCK_S, DEFAULT_REQUIRED_LIFE_H
 from solver.errors import SolverInputError
+from solver.vocabulary import MinerVariant, ResidueMode
 
 if TYPE_CHECKING:
     import numpy as np
@@ -170,7 +171,7 @@ def write_table(rows: list[dict[str, Any]], path: Path, metadata: dict[str, Any]
 
 
 
-def _material(path: Path | None, miner: str | None) -> MaterialData:
+def _material(path: Path | None, miner: MinerVariant | None) -> MaterialData:
     from solver.durability import iso_case_carburized, material_from_mapping
 
     data = _read_json(path, "material file") if path is not None else {}
@@ -206,9 +207,12 @@ def durability(
     torque: Annotated[
         float | None, typer.Option("--torque", help="simulated torque without a summary, N·m")
     ] = None,
-    residue: Annotated[str, typer.Option("--residue", help="half (ASTM) or periodic")] = "half",
+    residue: Annotated[ResidueMode, typer.Option(
+        "--residue", help="rainflow residue: half cycles (ASTM), or closed as if periodic")
+    ] = "half",
     miner: Annotated[
-        str | None, typer.Option("--miner", help="original, elementary or haibach")
+        MinerVariant | None, typer.Option(
+            "--miner", help="Miner rule below the knee, both modes (default: the material's)")
     ] = None,
     wear_coefficient: Annotated[
         float | None, typer.Option("--wear-coefficient", help="Archard k_d, m²/N")
@@ -225,7 +229,6 @@ def durability(
     from service.export import hypodyn_version
     from service.plots import durability_damage_figure, dynamic_factor_map_figure
     from solver.durability import (
-        RESIDUE_MODES,
         default_duty,
         durability_study,
         duty_from_mapping,
@@ -234,8 +237,6 @@ def durability(
 
     if out is not None and out.suffix.lower() not in (".csv", ".parquet"):
         fail(f"--out must end in .csv or .parquet, not {out.suffix!r}")
-    if residue not in RESIDUE_MODES:
-        fail(f"--residue must be one of {list(RESIDUE_MODES)}, not {residue!r}")
     if not (math.isfinite(required_life_h) and required_life_h > 0):
         fail(f"--required-life-hours must be > 0, not {required_life_h!r}")
     design = load_design(design_file)
@@ -288,7 +289,9 @@ def durability(
         err_console.print_json(data=report)
     if plot is not None:
         figure = durability_damage_figure(study.damage, block_duration_s=study.duty.duration,
-                                          material=study.material.name)
+                                          material=study.material.name,
+                                          title=f"Durability: design '{design.name}'")
         save_figure(figure, plot)
     if kv_plot is not None:
-        save_figure(dynamic_factor_map_figure(study.dynamic_factor), kv_plot)
+        save_figure(dynamic_factor_map_figure(
+            study.dynamic_factor, title=f"K_v map: design '{design.name}'"), kv_plot)

@@ -16,7 +16,9 @@ from typing import Annotated
 
 import typer
 
+from service.cli import report as report_cli
 from service.cli import server as server_cli
+from service.cli import studies as studies_cli
 from service.cli import worker as worker_cli
 from service.cli.common import (
     console,
@@ -56,7 +58,9 @@ def _options(
 app.add_typer(ltca_app, name="ltca")
 app.command("nltv")(nltv)
 app.command("durability")(durability)
+app.command("report")(report_cli.report)
 server_cli.register(app)    # serve, admin, submit, status, results, durability-remote
+studies_cli.register(app)   # studies list|show|cancel|resubmit|plot, runs show
 worker_cli.register(app)    # worker, study run
 
 DesignArg = Annotated[Path, typer.Argument(help="design JSON file (SI units)")]
@@ -144,7 +148,9 @@ def mesh(
         single, multi = (
             (src.table, src2.table) if model == "single" else (src2.table, src.table)
         )
-        save_figure(mesh_parameters_figure(single, multi), plot)
+        save_figure(mesh_parameters_figure(single, multi,
+                                           title=f"Mesh parameters: design '{design.name}'"),
+                    plot)
 
 
 @app.command("modes")
@@ -190,7 +196,9 @@ def modes_command(
     if plot is not None:
         from service.plots import modes_figure
 
-        save_figure(modes_figure(result), plot)
+        save_figure(modes_figure(result, title=f"Natural frequencies: design '{design.name}'",
+                                 subtitle=f"{src.label}, {src.torque:g} N·m pinion torque"),
+                    plot)
 
 
 FminOpt = Annotated[float, typer.Option("--fmin", help="lowest mesh frequency, Hz")]
@@ -251,7 +259,9 @@ def lti(
         from service.plots import frequency_response_figure
 
         labels = [f"pair {p}" for p in src.mean.pairs]
-        save_figure(frequency_response_figure({src.label: fr}, labels), plot)
+        save_figure(frequency_response_figure(
+            {src.label: fr}, labels, title=f"Frequency response (LTI): design '{design.name}'",
+            subtitle=f"{src.label}, {src.torque:g} N·m pinion torque"), plot)
 
 
 SpeedOpt = Annotated[float, typer.Option("--speed-max", help="highest pinion speed, rpm")]
@@ -308,7 +318,9 @@ def campbell_command(
     if plot is not None:
         from service.plots import campbell_figure
 
-        save_figure(campbell_figure(result, design.teeth.pinion), plot)
+        save_figure(campbell_figure(result, design.teeth.pinion,
+                                    title=f"Campbell diagram: design '{design.name}'",
+                                    subtitle=src.label), plot)
 
 
 DemoOut = Annotated[Path, typer.Option("--out", help="folder for the plots and tables")]

@@ -17,7 +17,7 @@ from service.cli.common import (
     save_figure,
 )
 from solver.errors import SolverInputError
-from solver.vocabulary import SWEEP_DIRECTIONS, SWEEP_MODES, MeshModel, SweepDirection, SweepMode
+from solver.vocabulary import MeshModel, SweepDirection, SweepMode
 
 if TYPE_CHECKING:
     import numpy as np
@@ -206,10 +206,12 @@ def nltv(
     sweep_spec: Annotated[str, typer.Option("--sweep", help="START:STOP:N mesh frequency, Hz")] = (
         "100:5000:200"
     ),
-    mode: Annotated[str, typer.Option("--mode", help="independent or continuation")] = (
+    mode: Annotated[SweepMode, typer.Option(
+        "--mode", help="every point from the static state, or each from its neighbour")] = (
         "independent"
     ),
-    direction: Annotated[str, typer.Option("--direction", help="up, down or both")] = "both",
+    direction: Annotated[SweepDirection, typer.Option(
+        "--direction", help="continuation: sweep up, down or both ways")] = "both",
     torque: Annotated[float | None, typer.Option("--torque", help="pinion torque, N·m")] = None,
     record_cycles: Annotated[int, typer.Option("--record-cycles", help="recorded cycles")] = 32,
     workers: Annotated[int | None, typer.Option("--workers", help="threads")] = None,
@@ -241,8 +243,6 @@ def nltv(
     from solver.mesh_source import nltv_system
     from solver.nltv.system import NltvOptions
 
-    if mode not in SWEEP_MODES or direction not in SWEEP_DIRECTIONS:
-        fail("--mode must be independent|continuation and --direction up|down|both")
     if out is not None and out.suffix.lower() not in (".csv", ".parquet"):
         fail(f"--out must end in .csv or .parquet, not {out.suffix!r}")
     design = load_design(design_file)
@@ -283,11 +283,16 @@ def nltv(
     if plot is not None:
         from service.plots import nltv_sweep_figure
 
-        save_figure(nltv_sweep_figure(result.mesh_frequencies_hz, summaries, result), plot)
+        save_figure(nltv_sweep_figure(
+            result.mesh_frequencies_hz, summaries, result,
+            title=f"NLTV sweep: design '{design.name}'",
+            subtitle=f"{src.label}, {src.torque:g} N·m pinion torque, {result.mode}"), plot)
     if history_plot is not None:
         from service.plots import nltv_history_figure
 
         targets = [float(x) for x in (history_at or f"{freqs[0]},{freqs[-1]}").split(",")]
         first = next(iter(result.sweeps.values()))
         chosen = [first[int(np.argmin(np.abs(freqs - t)))] for t in targets]
-        save_figure(nltv_history_figure(system, chosen), history_plot)
+        save_figure(nltv_history_figure(
+            system, chosen, title=f"NLTV time histories: design '{design.name}'",
+            subtitle=f"{src.label}, {src.torque:g} N·m pinion torque"), history_plot)

@@ -11,18 +11,29 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import typer
 
-from service.cli.common import client_errors, console, err_console, fail, print_json, read_text
+from service.cli.common import (
+    client_errors,
+    console,
+    err_console,
+    fail,
+    load_study_file,
+    print_json,
+    read_text,
+)
 
 if TYPE_CHECKING:  # the client (httpx) is imported by the commands that use it
     from service.client import HypodynClient
+    from service.settings import Settings
+    from solver.vocabulary import LtcaFileFormat
 
 admin_app = typer.Typer(help="Projects and their API tokens (acts on the database directly).",
                         no_args_is_help=True)
@@ -32,6 +43,8 @@ ServerOpt = Annotated[str, typer.Option("--server", envvar="HYPODYN_SERVER",
 TokenOpt = Annotated[str, typer.Option("--token", envvar="HYPODYN_TOKEN",
                                        help="the project's API token")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="print JSON on stdout")]
+#: Log levels of uvicorn (``hypodyn serve --log-level``).
+LogLevel = Literal["critical", "error", "warning", "info", "debug", "trace"]
 #: Seconds an idle keep-alive connection stays open (uvicorn's default is 5): a client that
 #: reuses a connection just as the server closes it sees a reset, so close them rarely.
 KEEP_ALIVE_S = 75
@@ -52,28 +65,62 @@ def register(app: typer.Typer) -> None:
 # --------------------------------------------------------------------------------------------
 
 
+def data_settings(*, create: bool = False) -> Settings:
+    """The settings in force (``HYPODYN_*``), after one stderr line naming the data folder and
+    database they use. An embedded (SQLite) database whose folder does not exist is refused
+    (exit 2) unless ``create``: a command run from another folder must not quietly start an
+    empty database there (whose tokens the server never sees)."""
+    from sqlalchemy.engine import make_url
+
+    from service.settings import Settings
+
+    settings = Settings()
+    url = make_url(settings.database)
+    if url.get_backend_name() != "sqlite" or url.database in (None, "", ":memory:"):
+        err_console.print(f"hypodyn: database {url.render_as_string(hide_password=True)}",
+                          highlight=False)
+        return settings
+    folder = (settings.data_dir if settings.database_url is None
+              else Path(str(url.database)).parent).resolve()
+    if not folder.is_dir():
+        if not create:
+            fail(f"no hypodyn data folder at {folder} (set HYPODYN_DATA_DIR to the folder "
+                 "`hypodyn admin create-project` made, or run from the folder that holds "
+                 f"{settings.data_dir}; `hypodyn admin create-project NAME` or `hypodyn serve "
+                 "--create` starts a new one)")
+        folder.mkdir(parents=True)
+        err_console.print(f"hypodyn: created data folder {folder}", highlight=False)
+    err_console.print(f"hypodyn: data folder {folder}, database {url.database}",
+                      highlight=False)
+    return settings
+
+
 def serve(
     host: Annotated[str, typer.Option("--host", help="interface to listen on")] = "127.0.0.1",
     port: Annotated[int, typer.Option("--port", help="TCP port")] = 8000,
-    log_level: Annotated[str, typer.Option("--log-level", help="uvicorn log level")] = "info",
+    log_level: Annotated[LogLevel, typer.Option("--log-level", help="uvicorn log level")] = (
+        "info"),
     workers: Annotated[int, typer.Option(
         "--workers", min=1, help="server processes; more than 1 only in distributed mode "
                                  "(PostgreSQL and a broker): embedded, one process owns the "
                                  "worker pool")] = 1,
+    create: Annotated[bool, typer.Option(
+        "--create", help="start a new embedded data folder if HYPODYN_DATA_DIR (default "
+                         "./hypodyn-data) does not exist")] = False,
 ) -> None:
     """Run the API server, and in embedded mode the in-process worker pool.
 
     Settings come from HYPODYN_* variables (no broker: embedded). The database is migrated to
     the current schema first. With ``--workers N`` (distributed mode only) N processes share
     the port, each sending work through its own Celery producer."""
+    settings = data_settings(create=create)  # first: a wrong folder fails at once
+
     import uvicorn
 
     from service.api.app import create_app
     from service.db.migrations import upgrade_database
     from service.runtime import RuntimeUnavailable, load_runtime
-    from service.settings import Settings
 
-    settings = Settings()
     if workers > 1 and (settings.mode != "distributed"
                         or settings.database.startswith("sqlite")):
         fail(f"--workers {workers}: several server processes need distributed mode "
@@ -139,9 +186,8 @@ def create_project(name: Annotated[str, typer.Argument(help="unique project name
     from service import auth
     from service.db.migrations import upgrade_database
     from service.db.session import write_session
-    from service.settings import Settings
 
-    settings = Settings()
+    settings = data_settings(create=True)  # the first command of a new setup
     upgrade_database(settings)
     try:
         with write_session(settings) as session:
@@ -168,10 +214,9 @@ def create_token(
     from service import auth
     from service.db.migrations import upgrade_database
     from service.db.session import write_session
-    from service.settings import Settings
 
     expires_at = _expiry(expires_in) if expires_in is not None else None
-    settings = Settings()
+    settings = data_settings()
     upgrade_database(settings)
     with write_session(settings) as session:
         project = auth.get_project_by_name(session=session, name=project_name)
@@ -228,9 +273,8 @@ def list_tokens(
     from service import auth
     from service.db.migrations import upgrade_database
     from service.db.session import write_session
-    from service.settings import Settings
 
-    settings = Settings()
+    settings = data_settings()
     upgrade_database(settings)
     with write_session(settings) as session:
         project = None
@@ -268,13 +312,12 @@ def revoke_token(
     from service.db.migrations import upgrade_database
     from service.db.models import Token
     from service.db.session import write_session
-    from service.settings import Settings
 
     try:
         tid = uuid.UUID(token_id)
     except ValueError:
         fail(f"{token_id!r} is not a token id (a UUID, as hypodyn admin list-tokens shows)")
-    settings = Settings()
+    settings = data_settings()
     upgrade_database(settings)
     with write_session(settings) as session:
         row = session.get(Token, tid)
@@ -307,12 +350,11 @@ def prune(
     from service import retention
     from service.db.migrations import upgrade_database
     from service.db.session import write_session
-    from service.settings import Settings
 
     for name, days in (("--older-than", older_than), ("--keys-older-than", keys_older_than)):
         if days is not None and not math.isfinite(days):
             fail(f"{name} must be a finite number of days, not {days}")
-    settings = Settings()
+    settings = data_settings()
     upgrade_database(settings)
     now = datetime.now(UTC)
     keys_before = None if keys_older_than is None else now - timedelta(days=keys_older_than)
@@ -339,7 +381,7 @@ def prune(
 
 
 @contextmanager
-def _client(server: str, token: str) -> Iterator[HypodynClient]:
+def client_session(server: str, token: str) -> Iterator[HypodynClient]:
     """A client (retrying transient failures) whose errors become one line naming the
     server's reason and a non-zero exit (:func:`service.cli.common.client_errors`)."""
     import httpx
@@ -354,55 +396,91 @@ def _client(server: str, token: str) -> Iterator[HypodynClient]:
             fail(f"cannot reach {server}: {exc}", code=1)
 
 
-def _study_file(path: Path) -> dict[str, Any]:
-    try:
-        doc = json.loads(read_text(path, "study file"))
-    except json.JSONDecodeError as exc:
-        fail(f"{path}: not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}")
-    if not isinstance(doc, dict) or "spec" not in doc or ("design" in doc) == (
-            "design_id" in doc):
-        fail(f"{path}: a study file is an object with 'spec' and one of 'design', 'design_id'")
-    unknown = sorted(set(doc) - {"design", "design_id", "spec", "ltca"})
-    if unknown:
-        fail(f"{path}: unknown keys {unknown}; allowed: design, design_id, spec, ltca")
-    return doc
-
-
 def submit(
     study_file: Annotated[Path, typer.Argument(help="study file (JSON): design, spec, ltca")],
     server: ServerOpt,
     token: TokenOpt,
     idempotency_key: Annotated[str | None, typer.Option(
         "--idempotency-key", help="retry-safe: the same key returns the same study")] = None,
-    wait: Annotated[bool, typer.Option("--wait", help="wait until the study ends")] = False,
+    wait: Annotated[bool, typer.Option(
+        "--wait", help="after the id, show progress on stderr until the study ends; exit 1 "
+                       "unless it completed")] = False,
     timeout: Annotated[float, typer.Option("--timeout", help="--wait limit, s")] = 3600.0,
     json: JsonOpt = False,
 ) -> None:
-    """Submit a study; prints its id (or, with --json, the study)."""
+    """Submit a study file; prints the study id at once.
+
+    With --json, prints the study instead (with --wait, the final one). Paths in the study
+    file are relative to the study file's folder."""
     from service.lifecycle import StudyState
 
-    doc = _study_file(study_file)
-    spec = dict(doc["spec"])
-    with _client(server, token) as client:
-        if "design" in doc:
-            design = doc["design"]
-            source = study_file.parent / design if isinstance(design, str) else design
-            design_id = client.create_design(source)["id"]
-        else:
-            design_id = doc["design_id"]
-        if "ltca" in doc:
-            dataset = client.upload_ltca(design_id, study_file.parent / doc["ltca"])
-            spec["mesh"] = {**spec.get("mesh", {}), "kind": "ltca",
+    doc = load_study_file(study_file)
+    if doc.design is None and doc.design_id is None:
+        fail(f"{study_file}: a bare study spec has no design; give the study file "
+             "'design' (a path or an object) or 'design_id', and the spec under 'spec'")
+    spec = dict(doc.spec)
+    with client_session(server, token) as client:
+        design_id = (client.create_design(doc.design)["id"] if doc.design is not None
+                     else doc.design_id)
+        assert design_id is not None
+        if doc.ltca is not None:
+            fmt: LtcaFileFormat = "json" if doc.ltca.suffix.lower() == ".json" else "csv"
+            dataset = client.upload_ltca(design_id, doc.ltca_bytes, fmt=fmt)
+            mesh = spec.get("mesh")
+            spec["mesh"] = {**(mesh if isinstance(mesh, dict) else {}), "kind": "ltca",
                             "ltca_dataset_id": dataset["id"]}
         study = client.submit_study(design_id, spec, idempotency_key=idempotency_key)
+        if not json:  # the id first, so `STUDY=$(hypodyn submit f.json --wait)` holds only it
+            typer.echo(study["id"])
+            sys.stdout.flush()
         if wait:
-            study = client.wait(study["id"], timeout=timeout)
-    if json:
+            study = _follow(client, study["id"], timeout)
+            if json:
+                print_json(study)
+            if study["state"] != StudyState.completed:
+                _report_failure(client, study)
+                raise typer.Exit(1)
+    if json and not wait:
         print_json(study)
-    else:
-        typer.echo(study["id"])
-    if wait and study["state"] != StudyState.completed:
-        raise typer.Exit(1)
+
+
+#: Most failed runs listed when a waited-for study did not complete.
+FAILED_RUNS_SHOWN = 10
+
+
+def _follow(client: HypodynClient, study_id: str, timeout: float) -> dict[str, Any]:
+    """Poll the study until it ends, with progress bars of runs and points on stderr; the
+    final study (``TimeoutError`` past ``timeout`` s)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from service.lifecycle import LIVE_RUN_STATES
+
+    def show(study: dict[str, Any]) -> None:
+        p = study["progress"]
+        bar.update(runs, total=study["n_runs"],
+                   completed=study["n_runs"] - sum(p[s] for s in LIVE_RUN_STATES))
+        bar.update(points, total=p["points_total"], completed=p["points_done"])
+
+    with Progress("[progress.description]{task.description}", BarColumn(),
+                  MofNCompleteColumn(), TimeElapsedColumn(), console=err_console) as bar:
+        runs = bar.add_task("runs", total=None)
+        points = bar.add_task("points", total=None)
+        return client.wait(study_id, timeout=timeout, poll=0.5, max_poll=2.0, on_update=show)
+
+
+def _report_failure(client: HypodynClient, study: dict[str, Any]) -> None:
+    """One stderr line for the study's end, one per failed run (index, state, error)."""
+    p = study["progress"]
+    err_console.print(f"study {study['id']} {study['state']}: {p['succeeded']} of "
+                      f"{study['n_runs']} runs succeeded", highlight=False)
+    failed = [r for r in client.runs(study["id"]) if r["state"] in ("failed", "failed_resource")]
+    for run in failed[:FAILED_RUNS_SHOWN]:
+        err_console.print(f"  run {run['index']} {run['state']}: "
+                          f"{(run.get('error') or 'no error recorded').splitlines()[0]}",
+                          highlight=False)
+    if len(failed) > FAILED_RUNS_SHOWN:
+        err_console.print(f"  … and {len(failed) - FAILED_RUNS_SHOWN} more failed runs",
+                          highlight=False)
 
 
 def status(study_id: Annotated[str, typer.Argument(help="study id")], server: ServerOpt,
@@ -412,7 +490,7 @@ def status(study_id: Annotated[str, typer.Argument(help="study id")], server: Se
 
     from service.lifecycle import RunState
 
-    with _client(server, token) as client:
+    with client_session(server, token) as client:
         study = client.study(study_id)
     if json:
         print_json(study)
@@ -449,7 +527,7 @@ def results(
     if out is not None and out.suffix.lower() not in (".csv", ".parquet"):
         fail(f"--out must end in .csv or .parquet, not {out.suffix!r}")
     filters = filter or []
-    with _client(server, token) as client:
+    with client_session(server, token) as client:
         if out is not None and not filters:
             client.export(study_id, out)  # the server's bulk export, with its provenance
             err_console.print(f"wrote {out}", highlight=False)
@@ -523,7 +601,7 @@ def durability_remote(
     if out is not None and out.suffix.lower() not in (".csv", ".parquet"):
         fail(f"--out must end in .csv or .parquet, not {out.suffix!r}")
     body = _request_file(request) if request is not None else {}
-    with _client(server, token) as client:
+    with client_session(server, token) as client:
         analysis = client.durability(target_id, body, timeout=timeout)
         if analysis["state"] == AnalysisState.succeeded and out is not None:
             client.export_durability(analysis["id"], out)

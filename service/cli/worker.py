@@ -12,7 +12,15 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from service.cli.common import console, err_console, fail, load_design, print_json, read_text
+from service.cli.common import (
+    console,
+    err_console,
+    fail,
+    load_design,
+    load_study_file,
+    parse_design_or_fail,
+    print_json,
+)
 
 if TYPE_CHECKING:
     from service.db.models import Run
@@ -202,27 +210,47 @@ def run_local_study(spec: StudySpec, design: Design, data_dir: Path | None = Non
 
 @study_app.command("run")
 def run_study(
-    study_file: Annotated[Path, typer.Argument(help="study specification (JSON)")],
+    study_file: Annotated[Path, typer.Argument(
+        help="study file (JSON), as hypodyn submit takes: design (path or object) and spec")],
     design_file: Annotated[Path | None, typer.Option(
-        "--design", help="design JSON file (default: the reference design)")] = None,
+        "--design", help="design JSON file, for a study file without one (default: the "
+                         "reference design)")] = None,
     data_dir: Annotated[Path | None, typer.Option(
         "--data-dir", help="keep the SQLite database here (default: a temporary folder)")] = None,
     workers: Annotated[int, typer.Option("--workers", min=1, help="threads of the pool")] = 2,
     json: Annotated[bool, typer.Option("--json", help="print the result rows as JSON")] = False,
 ) -> None:
     """Run a study locally in embedded mode (SQLite, in-process pool): progress bars of runs
-    and points, then the table of runs. Exit 1 if the study did not complete."""
+    and points, then the table of runs. Exit 1 if the study did not complete.
+
+    The study file is the one ``hypodyn submit`` takes, ``{"design": <path or object>,
+    "spec": {...}}`` (paths relative to the study file's folder); a bare spec (the older
+    form) runs on --design or the reference design."""
     from pydantic import ValidationError
 
     from service.lifecycle import StudyState
     from service.study_spec import StudySpec, StudySpecError, spec_error_text
     from solver.reference import reference_design
 
+    doc = load_study_file(study_file)
+    if doc.design_id is not None:
+        fail(f"{study_file}: 'design_id' names a design stored on a server; hypodyn study run "
+             "needs the design itself ('design': a path or an object), or use hypodyn submit")
+    if doc.ltca is not None:
+        fail(f"{study_file}: 'ltca' uploads an LTCA file to a server; hypodyn study run uses "
+             "the built-in LTCA or the design's constant mesh (or use hypodyn submit)")
+    if doc.design is not None and design_file is not None:
+        fail(f"{study_file} names its design; give --design only with a bare study spec")
     try:
-        spec = StudySpec.model_validate_json(read_text(study_file, "study file"))
+        spec = StudySpec.model_validate(doc.spec)
     except ValidationError as exc:
         fail(f"{study_file}: invalid study:\n{spec_error_text(exc)}")
-    design = load_design(design_file) if design_file is not None else reference_design()
+    if doc.design is not None:
+        design = parse_design_or_fail(doc.design, f"{study_file}: design")
+    elif design_file is not None:
+        design = load_design(design_file)
+    else:
+        design = reference_design()
     try:
         rows, state = run_local_study(spec, design, data_dir, workers)
     except StudySpecError as exc:
