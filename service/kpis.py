@@ -1,4 +1,4 @@
-"""A run's curves and figures of merit from its stored summary table.
+"""Runs' curves and figures of merit from their stored summary tables.
 
 The workers store one summary row per operating point (``run_points``); a sweep's jumps and
 hysteresis bands are found again here from those rows with the solver's own rule
@@ -9,12 +9,16 @@ hysteresis bands are found again here from those rows with the solver's own rule
 from __future__ import annotations
 
 import math
+import uuid
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from sqlalchemy.orm import Session
 
+from service import repository
+from service.db.models import Study
 from solver.nltv import jumps_and_bands
 
 #: The summary columns a curve carries (one list per column, ascending mesh frequency).
@@ -88,7 +92,7 @@ class RunKpis:
 #: The KPI columns a table of runs shows: (name, label, unit scale, unit).
 KPI_COLUMNS: tuple[tuple[str, str, float, str], ...] = (
     ("max_dte_rms", "max DTE RMS", 1e6, "µm"),
-    ("max_dte_rms_hz", "at", 1.0, "Hz"),
+    ("max_dte_rms_hz", "max DTE RMS at", 1.0, "Hz"),
     ("max_dte_peak_to_peak", "max DTE p-p", 1e6, "µm"),
     ("max_dynamic_force_rms", "max dyn. force RMS", 1e-3, "kN"),
     ("max_dynamic_factor", "max dyn. factor", 1.0, ""),
@@ -104,6 +108,25 @@ def _number(value: Any) -> float | None:
         return None
     x = float(value)
     return x if math.isfinite(x) else None
+
+
+def is_continuation(spec: Mapping[str, Any]) -> bool:
+    """Whether a study specification's sweep is a continuation (jumps are looked for)."""
+    sweep = (spec.get("analysis") or {}).get("sweep") or {}
+    return bool(sweep.get("mode") == "continuation")
+
+
+def study_curves(session: Session, study: Study) -> dict[uuid.UUID, RunCurves]:
+    """The curves of every run of ``study`` that has points, by run id (the summary rows are
+    read once, as plain rows)."""
+    points, _ = repository.study_point_rows(session=session, study=study, limit=2**31 - 1,
+                                            offset=0, extra=False)
+    by_run: dict[uuid.UUID, list[dict[str, Any]]] = {}
+    for p in points:
+        by_run.setdefault(p["run_id"], []).append(p)
+    continuation = is_continuation(study.spec or {})
+    return {run_id: run_curves(rows, continuation=continuation)
+            for run_id, rows in by_run.items()}
 
 
 def run_curves(rows: Iterable[Mapping[str, Any]], *, continuation: bool) -> RunCurves:

@@ -12,7 +12,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from service import repository
@@ -20,14 +20,23 @@ from service.db.models import (
     Design,
     DurabilityAnalysis,
     DurabilityDamage,
-    LtcaDataset,
     Project,
     Run,
     Study,
 )
+from service.durability.results import WorstTooth, worst_teeth
 from service.export import hypodyn_version
-from service.kpis import KPI_COLUMNS, RunCurves, RunKpis, run_curves, run_kpis
+from service.kpis import (
+    KPI_COLUMNS,
+    RunCurves,
+    RunKpis,
+    is_continuation,
+    run_curves,
+    run_kpis,
+    study_curves,
+)
 from service.lifecycle import StudyState, study_progress
+from service.study_report import mesh_source, varied_parameters
 
 #: Study states that will not change any more.
 TERMINAL_STUDY_STATES = frozenset({StudyState.completed.value, StudyState.failed.value,
@@ -82,15 +91,10 @@ class AnalysisView:
     table and the K_v grid."""
 
     analysis: DurabilityAnalysis
-    worst: list[dict[str, Any]]
+    worst: list[WorstTooth]
     damage: list[DurabilityDamage]
     damage_count: int
     kv: dict[str, Any] | None
-
-
-def _continuation(study: Study) -> bool:
-    sweep = (study.spec.get("analysis") or {}).get("sweep") or {}
-    return sweep.get("mode") == "continuation"
 
 
 def study_rows(session: Session, project: Project, *, limit: int, offset: int
@@ -115,47 +119,23 @@ def progress_of(session: Session, project: Project, ids: Iterable[uuid.UUID]
 
 def _run_rows(session: Session, study: Study, runs: Sequence[Run]) -> list[RunRow]:
     """Rows with curves and KPIs of ``runs`` (of ``study``), reading the points once."""
-    points, _ = repository.study_point_rows(session=session, study=study, limit=2**31 - 1,
-                                            offset=0, extra=False)
-    by_run: dict[uuid.UUID, list[dict[str, Any]]] = {}
-    for p in points:
-        by_run.setdefault(p["run_id"], []).append(p)
-    continuation = _continuation(study)
+    curves = study_curves(session, study)
+    empty = RunCurves(curves={})
     rows = []
     for run in runs:
-        curves = run_curves(by_run.get(run.id, []), continuation=continuation)
+        rc = curves.get(run.id, empty)
         rows.append(RunRow(id=run.id, study_id=study.id, index=run.index, state=run.state,
                            parameters=dict(run.parameters), points_done=run.points_done,
                            points_total=run.points_total, error=run.error,
-                           kpis=run_kpis(curves), curves=curves))
+                           kpis=run_kpis(rc), curves=rc))
     return rows
 
 
-def varied_parameters(runs: Iterable[RunRow]) -> list[str]:
-    """Parameter paths whose values differ between runs, in first-seen order (every path
-    when there is one run)."""
-    runs = list(runs)
-    paths: list[str] = []
-    for r in runs:
-        paths += [p for p in r.parameters if p not in paths]
-    if len(runs) < 2:
-        return paths
-    return [p for p in paths if len({repr(r.parameters.get(p)) for r in runs}) > 1]
-
-
 def mesh_source_label(session: Session, study: Study) -> str:
-    """The study's mesh source in words: the LTCA dataset (tool, version, hash), the
-    built-in LTCA, or the design's constant mesh, with the mesh model."""
-    mesh = study.spec.get("mesh") or {}
-    kind, model = mesh.get("kind", "?"), mesh.get("model", "")
-    text = {"builtin": "built-in LTCA", "constant": "the design's constant mesh"}.get(kind, kind)
-    if kind == "ltca" and mesh.get("ltca_dataset_id"):
-        dataset = session.get(LtcaDataset, uuid.UUID(str(mesh["ltca_dataset_id"])))
-        if dataset is not None:
-            tool = " ".join(x for x in (dataset.source_tool, dataset.source_version) if x)
-            text = (f"LTCA dataset {dataset.id} ({tool or 'unnamed tool'}, "
-                    f"sha256 {dataset.content_hash[:12]}…)")
-    return f"{text}, {model}-point mesh" if model else text
+    """The study's mesh source in words: what its runs used, and the LTCA behind it."""
+    source = mesh_source(session, study, study.runs)
+    used = source["label"] if source["label"] != "–" else f"{source['kind']}, {source['model']}"
+    return f"{used}; {source['ltca']}" if source.get("ltca") else used
 
 
 def study_page(session: Session, project: Project, study_id: uuid.UUID) -> StudyPage | None:
@@ -176,7 +156,8 @@ def study_page(session: Session, project: Project, study_id: uuid.UUID) -> Study
                   if study.finished else "—",
                   "idempotency key": study.idempotency_key or "—"}
     return StudyPage(study=study, design=design, progress=study_progress(session, study),
-                     runs=runs, varied=varied_parameters(runs), spec_sections=sections,
+                     runs=runs, varied=varied_parameters(study, study.runs),
+                     spec_sections=sections,
                      provenance=provenance, analyses=analyses_of(session, study))
 
 
@@ -189,16 +170,12 @@ def analyses_of(session: Session, study: Study, run: Run | None = None) -> list[
                             | DurabilityAnalysis.run_id.is_(None))
     views = []
     for analysis in session.scalars(query.order_by(DurabilityAnalysis.created.desc())):
-        summary = analysis.summary or {}
-        rows_query = select(DurabilityDamage).where(
-            DurabilityDamage.analysis_id == analysis.id)
-        count = session.scalar(select(func.count()).select_from(rows_query.subquery())) or 0
-        damage = list(session.scalars(rows_query.order_by(
-            DurabilityDamage.damage_per_block.desc(), DurabilityDamage.tooth
-        ).limit(DAMAGE_ROWS_SHOWN)))
-        views.append(AnalysisView(analysis=analysis, worst=list(summary.get("worst", [])),
-                                  damage=damage, damage_count=int(count),
-                                  kv=summary.get("dynamic_factor")))
+        rows = list(session.scalars(select(DurabilityDamage).where(
+            DurabilityDamage.analysis_id == analysis.id)))
+        damage = sorted(rows, key=lambda r: (-r.damage_per_block, r.tooth))
+        views.append(AnalysisView(analysis=analysis, worst=worst_teeth(rows),
+                                  damage=damage[:DAMAGE_ROWS_SHOWN], damage_count=len(rows),
+                                  kv=(analysis.summary or {}).get("dynamic_factor")))
     return views
 
 
@@ -211,6 +188,11 @@ class RunPage:
     histories: list[dict[str, Any]]
     analyses: list[AnalysisView]
 
+    @property
+    def mesh_table(self) -> bool:
+        """Whether the run's mesh source has roll-angle tables to show (not a constant mesh)."""
+        return (self.study.spec.get("mesh") or {}).get("kind") in ("builtin", "ltca")
+
 
 def run_page(session: Session, project: Project, run_id: uuid.UUID) -> RunPage | None:
     """Everything the run page shows, or None (unknown or another project's)."""
@@ -221,7 +203,7 @@ def run_page(session: Session, project: Project, run_id: uuid.UUID) -> RunPage |
     design = session.get_one(Design, study.design_id)
     rows, _ = repository.run_point_rows(session=session, run=run, limit=2**31 - 1, offset=0,
                                         extra=False)
-    curves = run_curves(rows, continuation=_continuation(study))
+    curves = run_curves(rows, continuation=is_continuation(study.spec or {}))
     row = RunRow(id=run.id, study_id=study.id, index=run.index, state=run.state,
                  parameters=dict(run.parameters), points_done=run.points_done,
                  points_total=run.points_total, error=run.error, kpis=run_kpis(curves),
@@ -371,4 +353,4 @@ def compare_studies(session: Session, project: Project, study_ids: Sequence[uuid
 __all__ = ["DAMAGE_ROWS_SHOWN", "MAX_COMPARED", "TERMINAL_STUDY_STATES", "AnalysisView",
            "Comparison", "RunPage", "RunRow", "StudyPage", "compare_runs",
            "compare_studies", "progress_of", "run_page", "study_page", "study_rows",
-           "tooth_history", "varied_parameters"]
+           "tooth_history"]

@@ -25,12 +25,16 @@ from sqlalchemy.orm import Session
 from service import repository
 from service.api.authgate import authenticate_token
 from service.api.deps import SessionDep, SettingsDep
-from service.db.models import Design
+from service.api.routes.results import png_response, report_filename
+from service.db.models import Design, Study
 from service.export import MEDIA_TYPES, study_points_file, study_tooth_histories_file
 from service.kpis import KPI_COLUMNS
 from service.lifecycle import cancel_study, resubmit_failed
 from service.outbox import dispatch_pending
+from service.plots import mesh_parameters_figure, run_subtitle
 from service.settings import Settings
+from service.studies import mesh_tables
+from service.study_report import render_study_report
 from service.web import pages
 from service.web.sessions import (
     COOKIE,
@@ -44,6 +48,7 @@ from service.web.sessions import (
     open_session,
     same_token,
 )
+from solver.errors import SolverInputError
 from solver.vocabulary import ExportFormat
 
 PREFIX = "/ui"
@@ -63,6 +68,9 @@ PAGE_HEADERS = {
     "X-Content-Type-Options": "nosniff",
     "Referrer-Policy": "same-origin",
 }
+#: The report is one self-contained file: inline styles and data: images, nothing else.
+REPORT_CSP = ("default-src 'none'; style-src 'unsafe-inline'; img-src data:; "
+              "frame-ancestors 'none'; base-uri 'none'")
 CSRF_REFUSED = "the form's CSRF token is missing or wrong: reload the page and try again"
 READ_ONLY_REFUSED = "this token is read-only: sign in with a read-write token to change studies"
 
@@ -261,11 +269,30 @@ def study_live(request: Request, study_id: str, session: SessionDep, me: SignedI
             "runs_body": body, "plot_data": _study_plot_data(page)}
 
 
-def _changes(me: SignedIn, csrf: str) -> None:
+def _project_study(session: Session, me: SignedIn, study_id: str) -> Study:
+    """The signed-in project's study ``study_id``, or a 404 page."""
+    found = repository.get_study(session=session, project_id=me.project.id,
+                                 study_id=_uuid(study_id, "study"))
+    if found is None:
+        raise PageError(status.HTTP_404_NOT_FOUND, "study not found")
+    return found
+
+
+def _study_to_change(session: Session, me: SignedIn, study_id: str, csrf: str) -> Study:
+    """The study a form changes: the form's CSRF token checked, the token allowed to write."""
     if not same_token(me.csrf_token, csrf):
         raise PageError(status.HTTP_403_FORBIDDEN, CSRF_REFUSED)
     if not me.may_write:
         raise PageError(status.HTTP_403_FORBIDDEN, READ_ONLY_REFUSED)
+    return _project_study(session, me, study_id)
+
+
+def _changed(settings: Settings, background: BackgroundTasks, study: Study, notice: str
+             ) -> RedirectResponse:
+    """After a committed change: send what the outbox holds, show the study with a notice."""
+    background.add_task(dispatch_pending, settings)
+    return RedirectResponse(f"{PREFIX}/studies/{study.id}?notice=" + quote(notice),
+                            status.HTTP_303_SEE_OTHER)
 
 
 @router.post("/studies/{study_id}/cancel")
@@ -273,16 +300,10 @@ def cancel(study_id: str, session: SessionDep, settings: SettingsDep, me: Signed
            background: BackgroundTasks, csrf: Annotated[str, Form(max_length=200)] = ""
            ) -> RedirectResponse:
     """Cancel the study as ``POST /api/v1/studies/{id}/cancel`` does."""
-    _changes(me, csrf)
-    found = repository.get_study(session=session, project_id=me.project.id,
-                                 study_id=_uuid(study_id, "study"))
-    if found is None:
-        raise PageError(status.HTTP_404_NOT_FOUND, "study not found")
+    found = _study_to_change(session, me, study_id, csrf)
     cancel_study(session, found)
     session.commit()
-    background.add_task(dispatch_pending, settings)
-    return RedirectResponse(f"{PREFIX}/studies/{found.id}?notice=" + quote("cancel requested"),
-                            status.HTTP_303_SEE_OTHER)
+    return _changed(settings, background, found, "cancel requested")
 
 
 @router.post("/studies/{study_id}/resubmit")
@@ -290,27 +311,17 @@ def resubmit(study_id: str, session: SessionDep, settings: SettingsDep, me: Sign
              background: BackgroundTasks, csrf: Annotated[str, Form(max_length=200)] = ""
              ) -> RedirectResponse:
     """Queue the failed runs again as ``POST /api/v1/studies/{id}/resubmit`` does."""
-    _changes(me, csrf)
-    found = repository.get_study(session=session, project_id=me.project.id,
-                                 study_id=_uuid(study_id, "study"))
-    if found is None:
-        raise PageError(status.HTTP_404_NOT_FOUND, "study not found")
+    found = _study_to_change(session, me, study_id, csrf)
     n = resubmit_failed(session, found)
     session.commit()
-    background.add_task(dispatch_pending, settings)
-    notice = f"{n} run{'s' if n != 1 else ''} queued again"
-    return RedirectResponse(f"{PREFIX}/studies/{found.id}?notice=" + quote(notice),
-                            status.HTTP_303_SEE_OTHER)
+    return _changed(settings, background, found, f"{n} run{'s' if n != 1 else ''} queued again")
 
 
 @router.get("/studies/{study_id}/export.{fmt}")
 def study_export(study_id: str, fmt: ExportFormat, session: SessionDep, me: SignedInDep
                  ) -> Response:
     """The study's points, as ``GET /api/v1/studies/{id}/export.{fmt}``."""
-    found = repository.get_study(session=session, project_id=me.project.id,
-                                 study_id=_uuid(study_id, "study"))
-    if found is None:
-        raise PageError(status.HTTP_404_NOT_FOUND, "study not found")
+    found = _project_study(session, me, study_id)
     content, filename = study_points_file(
         found, session.get_one(Design, found.design_id),
         repository.iter_study_points(session=session, study=found), fmt)
@@ -319,14 +330,25 @@ def study_export(study_id: str, fmt: ExportFormat, session: SessionDep, me: Sign
 
 @router.get("/studies/{study_id}/tooth-histories.parquet")
 def study_tooth_histories(study_id: str, session: SessionDep, me: SignedInDep) -> Response:
-    found = repository.get_study(session=session, project_id=me.project.id,
-                                 study_id=_uuid(study_id, "study"))
-    if found is None:
-        raise PageError(status.HTTP_404_NOT_FOUND, "study not found")
+    found = _project_study(session, me, study_id)
     content, filename = study_tooth_histories_file(
         found, session.get_one(Design, found.design_id),
         repository.iter_study_tooth_histories(session=session, study=found))
     return _attachment(content, MEDIA_TYPES["parquet"], filename)
+
+
+@router.get("/studies/{study_id}/report")
+def study_report(study_id: str, session: SessionDep, me: SignedInDep,
+                 download: bool = False) -> Response:
+    """The study's self-contained report (``GET /api/v1/studies/{id}/report.html``), shown
+    in the browser, or as a file with ``?download=1``."""
+    found = _project_study(session, me, study_id)
+    content = render_study_report(session, found).encode()
+    if download:
+        return _attachment(content, "text/html; charset=utf-8", report_filename(found))
+    return Response(content, media_type="text/html; charset=utf-8",
+                    headers={"Cache-Control": "no-store", "X-Content-Type-Options": "nosniff",
+                             "Content-Security-Policy": REPORT_CSP})
 
 
 def _attachment(content: bytes, media_type: str, filename: str) -> Response:
@@ -363,6 +385,23 @@ def run_tooth_history(run_id: str, session: SessionDep, me: SignedInDep,
     if found is None:
         raise PageError(status.HTTP_404_NOT_FOUND, "tooth history not found")
     return found
+
+
+@router.get("/runs/{run_id}/plots/mesh-parameters.png")
+def run_mesh_parameters(run_id: str, session: SessionDep, me: SignedInDep) -> Response:
+    """The run's mesh parameters over one mesh cycle, single- and multi-point (the seed
+    paper's Figures 3 and 4), synthesized for the run's design variant as the run did."""
+    found = repository.get_run(session=session, project_id=me.project.id,
+                               run_id=_uuid(run_id, "run"))
+    if found is None:
+        raise PageError(status.HTTP_404_NOT_FOUND, "run not found")
+    try:
+        single, multi = mesh_tables(session, found.study, dict(found.parameters))
+    except (SolverInputError, ValueError) as exc:  # StudySpecError, pydantic's errors
+        raise PageError(status.HTTP_409_CONFLICT, f"no mesh parameters: {exc}") from None
+    title = (f"Mesh parameters: {found.study.name or 'study'}, "
+             f"{run_subtitle(found.index, found.parameters)}")
+    return png_response(mesh_parameters_figure(single, multi, title=title))
 
 
 @router.get("/compare")

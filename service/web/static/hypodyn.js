@@ -146,14 +146,39 @@ const hypodyn = (() => {
     const node = document.getElementById(`kv-${analysis.id}`);
     const kv = analysis.kv;
     if (!node || !kv) return Promise.resolve();
+    const layout = {
+      title: { text: "per-tooth dynamic factor K_v over torque × speed", font: { size: 14 } },
+      height: 360, margin: { l: 64, r: 16, t: 44, b: 48 },
+      xaxis: { title: { text: "pinion speed (rpm)" } }, legend: { orientation: "h", y: -0.25 },
+    };
+    if (kv.pinion_torque.length === 1) {  // one torque: K_v against speed
+      const row = kv.kv[0];
+      const sim = kv.pinion_speed_rpm.map((s, j) => kv.simulated[0][j]);
+      const lost = kv.pinion_speed_rpm.map((s, j) => kv.contact_loss[0][j]);
+      layout.title.text = `per-tooth dynamic factor K_v at ${kv.pinion_torque[0]} N·m`;
+      layout.yaxis = { title: { text: "K_v" } };
+      const traces = [{ type: "scatter", mode: "lines+markers", x: kv.pinion_speed_rpm, y: row,
+                        name: "K_v (simulated points marked)", line: { color: PALETTE[0] },
+                        marker: { size: sim.map((x) => (x ? 7 : 0)) },
+                        hovertemplate: "%{x:.0f} rpm: K_v %{y:.4f}<extra></extra>" }];
+      const lx = kv.pinion_speed_rpm.filter((s, j) => lost[j]);
+      if (lx.length) {
+        traces.push({ type: "scatter", mode: "markers", x: lx,
+                      y: row.filter((v, j) => lost[j]), name: "contact loss",
+                      marker: { symbol: "x", size: 10, color: "#d62728" } });
+      }
+      return Plotly.react(node, traces, layout, CONFIG);
+    }
     const sx = [], sy = [], lx = [], ly = [];
     kv.pinion_torque.forEach((t, i) => kv.pinion_speed_rpm.forEach((s, j) => {
       if (kv.simulated[i][j]) { sx.push(s); sy.push(t); }
       if (kv.contact_loss[i][j]) { lx.push(s); ly.push(t); }
     }));
+    const cells = kv.pinion_torque.length * kv.pinion_speed_rpm.length;
     const traces = [
       { type: "heatmap", x: kv.pinion_speed_rpm, y: kv.pinion_torque, z: kv.kv,
-        colorscale: "Viridis", colorbar: { title: { text: "K_v" } }, texttemplate: "%{z:.3f}",
+        colorscale: "Viridis", colorbar: { title: { text: "K_v" } },
+        texttemplate: kv.pinion_speed_rpm.length <= 12 && cells <= 120 ? "%{z:.3f}" : "",
         hovertemplate: "%{x:.0f} rpm, %{y:.0f} N·m: K_v %{z:.4f}<extra></extra>" },
       { type: "scatter", mode: "markers", x: sx, y: sy, name: "simulated point",
         marker: { symbol: "circle-open", size: 14, color: "#fff", line: { width: 2 } } },
@@ -162,12 +187,8 @@ const hypodyn = (() => {
       traces.push({ type: "scatter", mode: "markers", x: lx, y: ly, name: "contact loss",
                     marker: { symbol: "x", size: 10, color: "#d62728" } });
     }
-    return Plotly.react(node, traces, {
-      title: { text: "per-tooth dynamic factor K_v over torque × speed", font: { size: 14 } },
-      height: 360, margin: { l: 64, r: 16, t: 44, b: 48 },
-      xaxis: { title: { text: "pinion speed (rpm)" }, rangemode: "tozero" },
-      yaxis: { title: { text: "pinion torque (N·m)" } }, legend: { orientation: "h", y: -0.25 },
-    }, CONFIG);
+    layout.yaxis = { title: { text: "pinion torque (N·m)" } };
+    return Plotly.react(node, traces, layout, CONFIG);
   }
 
   function markReady(started) {

@@ -8,6 +8,7 @@ import csv
 import hashlib
 import io
 import re
+import struct
 import uuid
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
@@ -25,6 +26,7 @@ from service.web.routes import CSRF_REFUSED, READ_ONLY_REFUSED
 from tests.kit.api import Api
 from tests.kit.databases import add_design, count
 from tests.kit.factories import insert_results
+from tests.kit.studies import nltv_spec
 
 pytestmark = pytest.mark.integration
 
@@ -351,3 +353,43 @@ def test_resubmit_queues_the_failed_runs_again(api: Api) -> None:
     with write_session(api.settings) as session:
         assert session.scalars(select(Run.state).where(
             Run.study_id == study_id).order_by(Run.index)).all() == ["succeeded", "queued"]
+
+
+def test_a_runs_mesh_parameters_are_synthesized_for_its_design_variant(api: Api,
+                                                                       stored: Stored) -> None:
+    with write_session(api.settings) as session:
+        session.execute(update(Study).values(spec=nltv_spec(n_runs=2)))
+    with _browser(api) as client:
+        _sign_in(client, api.tenant_a.token)
+        page = client.get(f"/ui/runs/{stored.run_ids[1]}").text
+        assert f'src="/ui/runs/{stored.run_ids[1]}/plots/mesh-parameters.png"' in page
+        png = client.get(f"/ui/runs/{stored.run_ids[1]}/plots/mesh-parameters.png")
+        assert png.status_code == 200 and png.headers["content-type"] == "image/png"
+        assert png.content[:8] == b"\x89PNG\r\n\x1a\n"
+        width, height = struct.unpack(">II", png.content[16:24])
+        assert (width, height) == (1100, 800)  # the 11 x 8 in figure at 100 dpi
+        with write_session(api.settings) as session:
+            session.execute(update(Study).values(spec={**nltv_spec(n_runs=2),
+                                                       "mesh": {"kind": "constant"}}))
+        assert "plots/mesh-parameters.png" not in client.get(
+            f"/ui/runs/{stored.run_ids[1]}").text
+        refused = client.get(f"/ui/runs/{stored.run_ids[1]}/plots/mesh-parameters.png")
+        assert refused.status_code == 409
+        assert _escaped("no mesh parameters: spec.mesh: mesh source 'constant' has no "
+                        "roll-angle table") in refused.text
+
+
+def test_mesh_tables_are_the_runs_own(api: Api, stored: Stored) -> None:
+    """A run at another torque gets the mesh synthesized at its torque, as the worker's."""
+    from service.studies import mesh_tables
+
+    with write_session(api.settings) as session:
+        session.execute(update(Study).values(spec=nltv_spec(n_runs=2)))
+    with write_session(api.settings) as session:
+        study = session.get_one(Study, stored.study_id)
+        base_single, base_multi = mesh_tables(session, study)
+        single, multi = mesh_tables(session, study, {"operating.pinion_torque": 150.0})
+    assert (single.kind, multi.kind) == ("single", "multi")
+    assert multi.pinion_torque == single.pinion_torque == 150.0
+    assert base_multi.pinion_torque == base_single.pinion_torque != 150.0
+    assert float(multi.force.sum(axis=1).mean()) < float(base_multi.force.sum(axis=1).mean())
