@@ -188,7 +188,8 @@ def _environment() -> Environment:
         enabled_extensions=("html",), default_for_string=True), keep_trailing_newline=True)
 
 
-def _when(t: datetime | None) -> str:
+def when_utc(t: datetime | None) -> str:
+    """A stored time as ``2026-12-17 23:05:04 UTC`` (every stored time is UTC); "" for none."""
     return "" if t is None else t.strftime("%Y-%m-%d %H:%M:%S UTC")
 
 
@@ -286,7 +287,7 @@ def _durability(session: Session, study: Study) -> dict[str, Any] | None:
     kv_png = png_data_uri(dynamic_factor_map_figure(stored_dynamic_factor_map(summary),
                                                     title=f"K_v map: {study_title(study)}"))
     return {
-        "id": str(analysis.id), "created": _when(analysis.created), "miner": miner,
+        "id": str(analysis.id), "created": when_utc(analysis.created), "miner": miner,
         "material": material, "solver_version": provenance.get("solver_version", "–"),
         "block_h": _format(summary["block_duration_s"] / 3600.0),
         "required_life_h": _format(summary.get("required_life_h")),
@@ -367,11 +368,11 @@ def render_study_report(session: Session, study: Study) -> str:
     context = {
         "title": f"hypodyn report: {study_title(study)}",
         "study": {"id": str(study.id), "name": study.name or "(unnamed)", "state": study.state,
-                  "created": _when(study.created), "finished": _when(study.finished),
+                  "created": when_utc(study.created), "finished": when_utc(study.finished),
                   "n_runs": study.n_runs},
         "design": {"id": str(design.id), "name": design.name, "hash": design.content_hash},
         "solver_version": hypodyn_version(),
-        "generated": _when(datetime.now(UTC)),
+        "generated": when_utc(datetime.now(UTC)),
         "mesh": mesh_source(session, study, curves.runs),
         "spec": _spec_rows(study.spec or {}),
         "mesh_png": mesh_png, "mesh_note": mesh_note,

@@ -36,7 +36,7 @@ from service.kpis import (
     study_curves,
 )
 from service.lifecycle import StudyState, study_progress
-from service.study_report import mesh_source, varied_parameters
+from service.study_report import mesh_source, varied_parameters, when_utc
 
 #: Study states that will not change any more.
 TERMINAL_STUDY_STATES = frozenset({StudyState.completed.value, StudyState.failed.value,
@@ -151,9 +151,8 @@ def study_page(session: Session, project: Project, study_id: uuid.UUID) -> Study
     provenance = {"study id": str(study.id), "design": f"{design.name} ({design.id})",
                   "design hash (sha256)": design.content_hash,
                   "solver version": hypodyn_version(),
-                  "submitted": study.created.isoformat(timespec="seconds"),
-                  "finished": study.finished.isoformat(timespec="seconds")
-                  if study.finished else "—",
+                  "submitted": when_utc(study.created),
+                  "finished": when_utc(study.finished) or "—",
                   "idempotency key": study.idempotency_key or "—"}
     return StudyPage(study=study, design=design, progress=study_progress(session, study),
                      runs=runs, varied=varied_parameters(study, study.runs),

@@ -46,6 +46,7 @@ from service.web.sessions import (
     find_session,
     new_secret,
     open_session,
+    prune_sessions,
     same_token,
 )
 from solver.errors import SolverInputError
@@ -154,11 +155,22 @@ def home() -> RedirectResponse:
 # --------------------------------------------------------------------------------------------
 
 
+#: Hosts a browser treats as secure over plain HTTP (it keeps a Secure cookie from them).
+LOOPBACK_HOSTS = frozenset({"localhost", "127.0.0.1", "[::1]", "::1"})
+INSECURE_ORIGIN = ("this page came over plain HTTP from {host}: the session cookie is Secure, "
+                   "so the browser will not keep it and signing in cannot work. Serve hypodyn "
+                   "behind HTTPS, or set HYPODYN_SECURE_COOKIES=false on a trusted network.")
+
+
 def _login_page(request: Request, settings: Settings, *, error: str = "", next_url: str = "",
                 status_code: int = status.HTTP_200_OK) -> HTMLResponse:
     token = new_secret()
+    host = request.url.hostname or ""
+    warning = (INSECURE_ORIGIN.format(host=host) if settings.secure_cookies
+               and request.url.scheme == "http" and host not in LOOPBACK_HOSTS else "")
     response = render(request, "login.html", {"error": error, "next": _safe_next(next_url),
-                                              "login_csrf": token}, status_code)
+                                              "login_csrf": token, "warning": warning},
+                      status_code)
     response.set_cookie(LOGIN_CSRF_COOKIE, token, max_age=LOGIN_CSRF_MAX_AGE_S,
                         path=COOKIE_PATH, httponly=True, samesite="strict",
                         secure=settings.secure_cookies)
@@ -184,6 +196,7 @@ def login(request: Request, session: SessionDep, settings: SettingsDep,
         return _login_page(request, settings, next_url=next,
                            error="that token is not valid (unknown, revoked or expired)",
                            status_code=status.HTTP_401_UNAUTHORIZED)
+    prune_sessions(session=session)  # expired sign-ins go when a new one comes
     secret, _ = open_session(session=session, auth=auth, hours=settings.browser_session_hours)
     session.commit()
     response = RedirectResponse(_safe_next(next), status.HTTP_303_SEE_OTHER)
@@ -266,7 +279,8 @@ def study_live(request: Request, study_id: str, session: SessionDep, me: SignedI
     body = templates.get_template("_runs_body.html").render(
         {"page": page, "kpi_columns": KPI_COLUMNS, "request": request})
     return {"state": page.study.state, "terminal": page.terminal, "progress": page.progress,
-            "runs_body": body, "plot_data": _study_plot_data(page)}
+            "finished": page.provenance["finished"], "runs_body": body,
+            "plot_data": _study_plot_data(page)}
 
 
 def _project_study(session: Session, me: SignedIn, study_id: str) -> Study:

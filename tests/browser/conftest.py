@@ -7,8 +7,9 @@ Fixtures:
   SQLite database (:func:`tests.kit.servers.embedded_server`), with a project and its token:
   ``.url``, ``.token``, ``.api()`` (an httpx client of ``/api/v1`` with the token), ``.server``
   (the :class:`~tests.kit.servers.Server`: ``tenant()`` makes another project).
-* ``browser`` (session): Chromium from :data:`CHROMIUM` (Debian's ``chromium`` package; never a
-  downloaded one), headless, ``--no-sandbox`` when running as root.
+* ``browser`` (package: closed after the browser tests): Chromium from :data:`CHROMIUM`
+  (Debian's ``chromium`` package; never a downloaded one), headless, ``--no-sandbox`` when
+  running as root.
 * ``page_log``, ``page``: a fresh browser context and page on the server's origin. Every request
   URL, console message and page error is recorded in ``page_log``; a request to any other
   origin is aborted. At teardown the test fails if a request went anywhere but the server's
@@ -185,9 +186,11 @@ def browser_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Browser
         yield BrowserServer(server, server.tenant())
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def browser() -> Iterator[Browser]:
-    """The system Chromium, headless, for the session."""
+    """The system Chromium, headless, for the browser tests: closed when they are done, since
+    Playwright's sync API keeps an asyncio loop running in the main thread while it is open
+    (any later ``asyncio.run`` / ``anyio.run`` of the session would fail)."""
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as playwright:

@@ -241,5 +241,7 @@ def test_cancel_from_the_study_page(page: Page, browser_server: BrowserServer,
     wait_until(page, "() => document.querySelector('.head [data-state]').textContent"
                      " === 'cancelled'", STUDY_TIMEOUT_S)
     assert page.locator("#cancel").count() == 0
+    assert re.fullmatch(r"\d{4}-\d\d-\d\d \d\d:\d\d:\d\d UTC",
+                        page.locator("[data-finished]").inner_text())
     screenshot(page, "ui-study-cancelled")
     assert _wait(browser_server, other.study_id, ("cancelled",))["state"] == "cancelled"

@@ -395,6 +395,8 @@ const hypodyn = (() => {
       if (live.terminal) {
         const cancel = $("#cancel");
         if (cancel) cancel.closest("form").remove();
+        const finished = $("[data-finished]");
+        if (finished) finished.textContent = live.finished;
       }
       return !live.terminal;
     }, 2000);

@@ -19,7 +19,7 @@ from fastapi.testclient import TestClient
 from markupsafe import escape
 from sqlalchemy import select, update
 
-from service.auth import READ_ONLY, create_token
+from service.auth import READ_ONLY, create_token, utc
 from service.db.models import BrowserSession, Project, Run, Study, Token
 from service.db.session import write_session
 from service.web.routes import CSRF_REFUSED, READ_ONLY_REFUSED
@@ -393,3 +393,29 @@ def test_mesh_tables_are_the_runs_own(api: Api, stored: Stored) -> None:
     assert multi.pinion_torque == single.pinion_torque == 150.0
     assert base_multi.pinion_torque == base_single.pinion_torque != 150.0
     assert float(multi.force.sum(axis=1).mean()) < float(base_multi.force.sum(axis=1).mean())
+
+
+def test_signing_in_deletes_expired_sessions(api: Api) -> None:
+    with _browser(api) as client:
+        _sign_in(client, api.tenant_a.token)
+    with write_session(api.settings) as session:
+        session.execute(update(BrowserSession).values(
+            expires_at=datetime.now(UTC) - timedelta(seconds=1)))
+    with _browser(api) as client:
+        _sign_in(client, api.tenant_b.token)
+    with write_session(api.settings) as session:
+        left = session.scalars(select(BrowserSession.expires_at)).one()  # the new one only
+        assert utc(left) > datetime.now(UTC)  # type: ignore[operator]
+
+
+@pytest.mark.parametrize(("base", "warned"), [("http://hypodyn.plant.example", True),
+                                             ("http://127.0.0.1:8000", False),
+                                             ("http://localhost:8000", False),
+                                             ("https://hypodyn.plant.example", False)])
+def test_the_login_page_warns_when_a_secure_cookie_cannot_be_kept(api: Api, base: str,
+                                                                  warned: bool) -> None:
+    with TestClient(api.a.app, base_url=base) as client:
+        page = client.get("/ui/login").text
+    assert ('id="insecure"' in page) is warned
+    if warned:
+        assert "this page came over plain HTTP from hypodyn.plant.example" in page
