@@ -6,6 +6,7 @@ folder admin commands refuse to invent, closed sets of choices listed by ``--hel
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -133,16 +134,17 @@ def test_closed_sets_of_choices_are_listed_by_help(command: list[str], listed: l
                                                    ) -> None:
     result = CliRunner(env={"COLUMNS": "200"}).invoke(app, [*command, "--help"])
     assert result.exit_code == 0
-    for choices in listed:
-        assert choices in result.stdout, result.stdout
+    for choices in listed:  # typer writes <a|b> (0.20 on) or [a|b] (0.19)
+        bare = re.escape(choices[1:-1])
+        assert re.search(rf"[<\[]{bare}[>\]]", result.stdout), result.stdout
 
 
 def test_a_choice_outside_its_set_is_refused_naming_the_set(tmp_path: Path) -> None:
     result = runner.invoke(app, ["nltv", str(tmp_path / "d.json"), "--mode", "sideways"])
     assert result.exit_code == 2
     text = " ".join(result.output.replace("│", " ").split())  # typer's boxed error, unboxed
-    assert "Invalid value for '--mode': Value error, 'sideways' is not one of 'independent', " \
-           "'continuation'." in text
+    assert "Invalid value for '--mode'" in text
+    assert "'sideways' is not one of 'independent', 'continuation'." in text
 
 
 def test_version_prints_the_installed_version() -> None:
