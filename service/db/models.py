@@ -205,6 +205,9 @@ class Study(Base):
     cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
     n_runs: Mapped[int] = mapped_column(Integer)
     finished: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    #: The study this one was derived from (``POST /studies/{id}/derive``), if any.
+    parent_id: Mapped[uuid.UUID | None] = mapped_column(
+        ForeignKey("studies.id", ondelete="SET NULL"), nullable=True)
     runs: Mapped[list[Run]] = relationship(back_populates="study", order_by="Run.index")
 
 
@@ -229,6 +232,12 @@ class Run(LeasedJob, Base):
     points_done: Mapped[int] = mapped_column(Integer, default=0)
     checkpoint: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     summary: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)  # modes, LTI …
+    #: SHA-256 of what the run's results depend on (design variant, mesh source, analysis,
+    #: solver version): equal keys in a project give equal results (run reuse).
+    content_key: Mapped[str | None] = mapped_column(String(64), nullable=True, index=True)
+    #: The succeeded run whose stored results this run reuses, if any.
+    reused_from: Mapped[uuid.UUID | None] = mapped_column(
+        ForeignKey("runs.id", ondelete="SET NULL"), nullable=True)
     study: Mapped[Study] = relationship(back_populates="runs")
 
 
@@ -261,6 +270,49 @@ class RunPoint(Base):
     regime: Mapped[str] = mapped_column(String(16))
     separation_fraction: Mapped[float | None] = mapped_column(Float, nullable=True)
     extra: Mapped[dict[str, Any]] = mapped_column(JSON)           # per-interface arrays, harmonics
+
+
+class RunParameter(Base):
+    """One parameter value of a run, as a row (``runs.parameters`` is JSON, which cannot be
+    filtered portably): field path and value."""
+
+    __tablename__ = "run_parameters"
+    __table_args__ = (UniqueConstraint("run_id", "path"),
+                      Index("ix_run_parameters_study_path", "study_id", "path"))
+    run_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"))
+    study_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"))
+    path: Mapped[str] = mapped_column(String(200))
+    value: Mapped[float] = mapped_column(Float)
+
+
+class RunKpi(Base):
+    """A run's figures of merit (``service.kpis.RunKpis``), stored once as columns so a study's
+    runs can be filtered and sorted on them; SI units, NULL where the run has no such point.
+    The durability columns are filled when an analysis of the run (or its study) succeeds."""
+
+    __tablename__ = "run_kpis"
+    run_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"),
+                                              unique=True)
+    study_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"),
+                                                index=True)
+    max_dte_rms: Mapped[float | None] = mapped_column(Float, nullable=True)
+    max_dte_rms_hz: Mapped[float | None] = mapped_column(Float, nullable=True)
+    max_dte_peak_to_peak: Mapped[float | None] = mapped_column(Float, nullable=True)
+    max_dte_peak_to_peak_hz: Mapped[float | None] = mapped_column(Float, nullable=True)
+    max_dynamic_force_rms: Mapped[float | None] = mapped_column(Float, nullable=True)
+    max_dynamic_factor: Mapped[float | None] = mapped_column(Float, nullable=True)
+    max_pair_force: Mapped[float | None] = mapped_column(Float, nullable=True)
+    max_separation_fraction: Mapped[float | None] = mapped_column(Float, nullable=True)
+    contact_loss: Mapped[bool] = mapped_column(Boolean, default=False)
+    contact_loss_low_hz: Mapped[float | None] = mapped_column(Float, nullable=True)
+    contact_loss_high_hz: Mapped[float | None] = mapped_column(Float, nullable=True)
+    jumps: Mapped[int] = mapped_column(Integer, default=0)
+    hysteresis_width_hz: Mapped[float] = mapped_column(Float, default=0.0)
+    points: Mapped[int] = mapped_column(Integer, default=0)
+    points_not_periodic: Mapped[int] = mapped_column(Integer, default=0)
+    min_safety_factor_bending: Mapped[float | None] = mapped_column(Float, nullable=True)
+    min_safety_factor_contact: Mapped[float | None] = mapped_column(Float, nullable=True)
+    max_damage_per_block: Mapped[float | None] = mapped_column(Float, nullable=True)
 
 
 class ToothHistory(Base):
