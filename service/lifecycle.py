@@ -197,9 +197,14 @@ def lock_analysis(session: Session, analysis_id: uuid.UUID) -> models.Durability
 
 def end_run(session: Session, study: models.Study, run: models.Run, state: RunState,
             error: str = "") -> None:
-    """Move ``run`` to the terminal ``state`` (lease released) and settle its study."""
+    """Move ``run`` to the terminal ``state`` (lease released), hand its results to (or
+    release) the runs waiting for it (:func:`service.reuse.on_run_end`), and settle its
+    study."""
+    from service.reuse import on_run_end  # reuse imports this module
+
     end_job(run, state, error)
     session.flush()
+    on_run_end(session, run)
     settle_study(session, study)
 
 
@@ -271,11 +276,19 @@ def cancel_study(session: Session, study: models.Study) -> None:
     if locked is None or locked.state in TERMINAL_STUDY_STATES:
         return
     locked.cancel_requested = True
-    session.execute(update(models.Run).where(
-        models.Run.study_id == locked.id, models.Run.state.in_(LIVE_RUN_STATES),
-        models.Run.lease.is_(None),
-    ).values(state=RunState.cancelled, finished_at=utcnow(), lease=None).execution_options(
-        synchronize_session=False))
+    unheld = (models.Run.study_id == locked.id, models.Run.state.in_(LIVE_RUN_STATES),
+              models.Run.lease.is_(None))
+    from service.reuse import release_twins_of, waiting_flag  # reuse imports this module
+
+    rows = session.execute(select(models.Run.id, models.Run.checkpoint).where(*unheld)).all()
+    ended = [run_id for run_id, _ in rows]
+    session.execute(update(models.Run).where(*unheld).values(
+        state=RunState.cancelled, finished_at=utcnow(), lease=None,
+    ).execution_options(synchronize_session=False))
+    if waiting := [run_id for run_id, checkpoint in rows if waiting_flag(checkpoint)]:
+        session.execute(update(models.Run).where(models.Run.id.in_(waiting)).values(
+            reused_from=None).execution_options(synchronize_session=False))  # copied nothing
+    release_twins_of(session, ended)  # twins elsewhere waiting for a run cancelled here
     settle_study(session, locked)
     session.flush()
 
@@ -295,6 +308,9 @@ def resubmit_failed(session: Session, study: models.Study) -> int:
         | (models.Run.state.in_(LIVE_RUN_STATES) & models.Run.lease.is_(None)),
     ).order_by(models.Run.index).with_for_update().execution_options(
         populate_existing=True)).all()
+    from service.reuse import is_waiting  # reuse imports this module
+
+    runs = [run for run in runs if not is_waiting(run)]  # they have no message to resend
     for run in runs:
         if run.state in LIVE_RUN_STATES:
             redispatch(run, "resubmitted")

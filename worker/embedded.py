@@ -42,6 +42,7 @@ from service.outbox import (
     pending_jobs,
     set_transport,
 )
+from service.reuse import is_waiting
 from service.settings import Settings
 from worker.jobs import RETRIED_ERRORS, retry_delay, run_job
 from worker.reaper import reaper_loop
@@ -137,6 +138,8 @@ def _recover_runs(session: Session, settings: Settings) -> None:
         if locked is None or run_id in pending:
             continue
         study, run = locked
+        if is_waiting(run):  # a waiting twin has no message (service.reuse)
+            continue
         if run.lease is None or requeue_run(session, study, run, RESTARTED,
                                             settings.max_attempts):
             enqueue_chunk(session, run, run.chunks_done)

@@ -72,6 +72,7 @@ from service.outbox import (
     prune_dispatched,
     unacknowledged,
 )
+from service.reuse import is_waiting, waiting_flag
 from service.settings import Settings
 from worker.heartbeat import dead_here, holder_lost
 
@@ -259,9 +260,11 @@ def _waiting_jobs(session: Session, now: datetime, grace_s: float) -> list[_Wait
 
     runs = session.execute(select(
         models.Run.id, models.Run.chunks_done, models.Run.generation, models.Run.heartbeat_at,
-        models.Run.created).where(models.Run.state.in_(LIVE_RUN_STATES),
-                                  models.Run.lease.is_(None)))
-    for run_id, chunk, generation, beat, created in runs:
+        models.Run.created, models.Run.checkpoint).where(models.Run.state.in_(LIVE_RUN_STATES),
+                                                         models.Run.lease.is_(None)))
+    for run_id, chunk, generation, beat, created, checkpoint in runs:
+        if waiting_flag(checkpoint):  # a waiting twin has no message (service.reuse)
+            continue
         task_id = chunk_task_id(run_id, chunk, generation)
         if quiet(task_id, beat, created):
             found.append(_Waiting(models.Run, run_id, generation, chunk, task_id))
@@ -284,7 +287,7 @@ def _resend(session: Session, job: _Waiting) -> bool:
         if locked is None:
             return False
         run = locked[1]
-        if (run.state not in LIVE_RUN_STATES or run.lease is not None
+        if (run.state not in LIVE_RUN_STATES or run.lease is not None or is_waiting(run)
                 or (run.generation, run.chunks_done) != (job.generation, job.chunk)):
             return False
         redispatch(run, reason)

@@ -80,7 +80,8 @@ def test_an_idempotency_key_is_recorded_and_unique_per_project(sqlite_db: Settin
     with Session(engine_for(sqlite_db)) as session:
         assert session.get_one(models.Study, first).idempotency_key == "key-1"
     assert count(sqlite_db, models.Study) == 2
-    assert count(sqlite_db, models.OutboxMessage) == 2
+    # one message: the equal run of the second study waits for the first's (service.reuse)
+    assert count(sqlite_db, models.OutboxMessage) == 1
 
 
 def test_omitted_seed_is_drawn_and_stored(sqlite_db: Settings) -> None:

@@ -67,6 +67,10 @@ def run_migrations_online() -> None:
             if sqlite:
                 connection.connection.driver_connection.execute(  # type: ignore[union-attr]
                     "PRAGMA foreign_keys=ON")
+                # the pragma is a no-op inside a transaction, which SQLAlchemy may still hold
+                # here: never hand this connection back to the pool with foreign keys off
+                # (ON DELETE SET NULL / CASCADE would silently not apply on it)
+                connection.invalidate()
 
 
 if context.is_offline_mode():
