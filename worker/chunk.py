@@ -13,7 +13,8 @@ that holds no database lock.
    keeping ``heartbeat_at`` fresh.
 3. **Commit** the chunk's RunPoint rows, tooth histories and the new checkpoint (continuation
    state as a list) with ``chunks_done``/``points_done`` in one transaction, only while the
-   lease is still ours; rows that exist already are skipped. The last chunk succeeds the run
+   lease is still ours; rows that exist already are skipped. The last chunk stores the run's
+   figures of merit (``run_kpis``, :func:`service.kpis.store_run_kpis`) and succeeds the run
    (and settles the study); otherwise the next chunk goes to the outbox, sent after the
    commit. A killed worker costs at most the chunk it held and never duplicates a row.
 """
@@ -35,6 +36,7 @@ from service.db.arrays import store_array
 from service.db.models import utcnow
 from service.db.session import write_session
 from service.jsonsafe import json_safe
+from service.kpis import store_run_kpis
 from service.lifecycle import (
     TERMINAL_RUN_STATES,
     RunState,
@@ -46,6 +48,7 @@ from service.lifecycle import (
     take_lease,
 )
 from service.outbox import RUN_CHUNK_TASK, TASKS, acknowledge, dispatch_pending, enqueue_chunk
+from service.reuse import is_waiting
 from service.settings import Settings
 from service.studies import chunk_plan
 from service.study_spec import StudySpec
@@ -89,6 +92,8 @@ def _claim(session: Session, settings: Settings, run_id: uuid.UUID, chunk: int,
         return f"skipped: chunk {chunk} is ahead of the checkpoint ({run.chunks_done})", None
     if attempt is not None and attempt < run.generation:
         return f"skipped: stale message (attempt {attempt} < {run.generation})", None
+    if is_waiting(run):
+        return f"skipped: run waits for the results of run {run.reused_from}", None
     if study.cancel_requested:
         end_run(session, study, run, RunState.cancelled)
         return "cancelled", None
@@ -191,6 +196,7 @@ def _commit_chunk(session: Session, claim: Claim, result: ChunkResult) -> str:
     if run.chunks_done >= claim.n_chunks:
         session.flush()
         run.summary = _run_summary(session, run, result)
+        store_run_kpis(session, run, study)  # the figures of merit, with the last points
         end_run(session, study, run, RunState.succeeded)
         return "succeeded"
     if study.cancel_requested:

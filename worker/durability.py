@@ -16,7 +16,9 @@ database lock:
    ``heartbeat_at`` fresh for the reaper.
 3. **Commit** the damage rows, the K_v rows, the summary and the provenance and succeed the
    analysis in one transaction, only while the lease is still ours (rows an earlier attempt
-   left are replaced). A killed worker costs one attempt and never leaves half a result.
+   left are replaced), with the least safety factors and the largest damage in the
+   ``run_kpis`` rows of the runs it covers (:func:`service.kpis.store_durability_kpis`).
+   A killed worker costs one attempt and never leaves half a result.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from service.db.models import utcnow
 from service.db.session import session_factory, write_session
 from service.durability.request import DurabilityRequest
 from service.durability.targets import analysis_target, point_refs, target_provenance
+from service.kpis import store_durability_kpis
 from service.lifecycle import (
     TERMINAL_ANALYSIS_STATES,
     AnalysisState,
@@ -137,6 +140,7 @@ def _commit(session: Session, claim: AnalysisClaim, outcome: DurabilityOutcome) 
             {**row, "id": uuid.uuid4(), "created": now, "analysis_id": analysis.id}
             for row in rows])
     analysis.summary, analysis.provenance = outcome.summary, outcome.provenance
+    store_durability_kpis(session, analysis, outcome.damage)  # the runs' safety factors
     end_job(analysis, AnalysisState.succeeded)
     return AnalysisState.succeeded
 

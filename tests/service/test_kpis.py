@@ -3,11 +3,23 @@ hysteresis bands by the solver's own rule, maxima and where they occur, contact 
 
 from __future__ import annotations
 
+import uuid
 from typing import Any
 
 import pytest
 
-from service.kpis import run_curves, run_kpis
+from service.db.models import Run, RunKpi
+from service.kpis import (
+    DURABILITY_KPIS,
+    SWEEP_KPIS,
+    KpiFilter,
+    durability_kpis,
+    kpi_values,
+    kpis_of_row,
+    parameter_rows,
+    run_curves,
+    run_kpis,
+)
 from solver.nltv.sweep import HYSTERESIS_TOLERANCE, JUMP_RATIO
 
 pytestmark = pytest.mark.unit
@@ -79,3 +91,55 @@ def test_a_run_still_running_has_its_jumps_but_no_bands_yet() -> None:
     curves = run_curves(rows, continuation=True)
     assert curves.bands_hz == ()
     assert {(j.direction, j.to_hz) for j in curves.jumps} == {("up", 1300.0), ("up", 1400.0)}
+
+
+def test_stored_columns_round_trip_and_the_band_is_two_columns() -> None:
+    rows = _rows("up", UP, separation_fraction=[0.0, 0.1, 0.2, 0.0, 0.0]) + _rows("down", DOWN)
+    kpis = run_kpis(run_curves(rows, continuation=True))
+    values = kpi_values(kpis)
+    assert list(values) == list(SWEEP_KPIS)
+    assert (values["contact_loss_low_hz"], values["contact_loss_high_hz"]) == (1100.0, 1200.0)
+    assert kpis_of_row(RunKpi(**values)) == kpis
+
+
+def test_parameter_rows_keep_finite_numbers_only() -> None:
+    run = Run(id=uuid.uuid4(), study_id=uuid.uuid4(), parameters={
+        "operating.pinion_torque": 150, "backlash": 1.2e-4, "flag": True, "name": "x",
+        "damping.mesh_ratio": float("nan")})
+    rows = parameter_rows(run)
+    assert [(r.path, r.value, r.run_id, r.study_id) for r in rows] == [
+        ("operating.pinion_torque", 150.0, run.id, run.study_id),
+        ("backlash", 1.2e-4, run.id, run.study_id)]
+
+
+def test_durability_kpis_least_safety_factor_per_mode_and_largest_damage() -> None:
+    damage = [{"mode": "bending", "safety_factor": 2.5, "damage_per_block": 1e-6},
+              {"mode": "bending", "safety_factor": 1.7, "damage_per_block": 3e-6},
+              {"mode": "bending", "safety_factor": None, "damage_per_block": 0.0},  # unloaded
+              {"mode": "contact", "safety_factor": 1.1, "damage_per_block": 2e-5},
+              {"mode": "contact", "safety_factor": 1.4, "damage_per_block": 4e-6}]
+    assert durability_kpis(damage) == {"min_safety_factor_bending": 1.7,
+                                       "min_safety_factor_contact": 1.1,
+                                       "max_damage_per_block": 2e-5}
+    assert durability_kpis([]) == dict.fromkeys(DURABILITY_KPIS)
+
+
+@pytest.mark.parametrize(("text", "parsed"), [
+    ("max_dte_rms>2e-6", ("max_dte_rms", ">", 2e-6)),
+    ("param.operating.pinion_torque >= 100", ("param.operating.pinion_torque", ">=", 100.0)),
+    ("contact_loss==True", ("contact_loss", "=", True)),
+    ("state!=failed", ("state", "!=", "failed")),
+    ("index<3", ("index", "<", 3.0)),
+])
+def test_kpi_filters_parse(text: str, parsed: tuple[str, str, Any]) -> None:
+    f = KpiFilter.parse(text, ["operating.pinion_torque"])
+    assert (f.column, f.op, f.value) == parsed
+
+
+def test_kpi_filters_name_what_is_wrong() -> None:
+    with pytest.raises(ValueError, match=r"^unknown parameter 'param.backlash'; columns: "
+                                         r"index, state, max_dte_rms, .*, "
+                                         r"param.operating.pinion_torque$"):
+        KpiFilter.parse("param.backlash<1", ["operating.pinion_torque"])
+    with pytest.raises(ValueError, match=r"^column 'jumps' needs a number, not 'many'$"):
+        KpiFilter.parse("jumps>many", [])
