@@ -10,6 +10,11 @@ in :data:`SpaceKind`.
 *Listed* methods take a list of values per parameter (``list``: zipped; ``grid``: Cartesian
 product); *sampled* methods take ``{low, high}`` bounds, a sample count ``n`` and a seed
 (``lhs``: Latin hypercube; ``sobol``: scrambled Sobol' sequence), via ``scipy.stats.qmc``.
+The *sensitivity* methods are sampled too, with SALib, in the row order SALib's analysis needs
+(run index i = sample row i): ``saltelli`` (Saltelli's extension of a Sobol' sequence of ``n``
+base samples, ``n (2d + 2)`` runs with ``second_order``, else ``n (d + 2)``, for Sobol'
+indices) and ``morris`` (``trajectories`` one-at-a-time trajectories on a ``levels``-level
+grid, ``(d + 1)`` runs each, for elementary effects); :mod:`service.sensitivity` analyses them.
 
 Examples
 --------
@@ -24,10 +29,12 @@ from __future__ import annotations
 
 import itertools
 import math
-from typing import TYPE_CHECKING, ClassVar, Literal, get_args
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, get_args
 
 import numpy as np
 import numpy.typing as npt
+
+from service.design_paths import field_kind
 
 if TYPE_CHECKING:
     from service.study_spec import SpaceSpec
@@ -35,7 +42,7 @@ if TYPE_CHECKING:
 FloatArray = npt.NDArray[np.float64]
 
 #: The names of the methods (the keys of :data:`DOE_METHODS`).
-SpaceKind = Literal["list", "grid", "lhs", "sobol"]
+SpaceKind = Literal["list", "grid", "lhs", "sobol", "saltelli", "morris"]
 
 
 class DoeMethod:
@@ -47,9 +54,19 @@ class DoeMethod:
     sampled: ClassVar[bool]
     #: One line for the API documentation.
     description: ClassVar[str]
+    #: The optional space fields (of :data:`METHOD_FIELDS`) this method reads.
+    fields: ClassVar[frozenset[str]] = frozenset()
 
     def validate(self, space: SpaceSpec) -> None:
         """Raise ``ValueError`` naming what the space gets wrong for this method."""
+        for field in METHOD_FIELDS:
+            if getattr(space, field) is not None and field not in self.fields:
+                users = [m.name for m in DOE_METHODS.values() if field in m.fields]
+                raise ValueError(f"{field} is only used with {_and(users)}, not {self.name!r}")
+
+    def check_field(self, field: str, value: int | bool, given: dict[str, Any]) -> None:
+        """Raise ``ValueError`` (reported at ``space.<field>``) for a bad value of one of the
+        method's fields; ``given`` holds the space fields validated before it."""
 
     def size(self, space: SpaceSpec) -> int:
         """Number of runs."""
@@ -58,6 +75,20 @@ class DoeMethod:
     def sample(self, space: SpaceSpec) -> FloatArray:
         """The parameter values, shape (size, number of parameters), SI units of each field."""
         raise NotImplementedError
+
+
+#: The space fields only some methods read (each method lists its own in ``fields``).
+METHOD_FIELDS = ("n", "seed", "second_order", "trajectories", "levels", "optimal_trajectories")
+
+
+def _and(names: list[str]) -> str:
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+
+
+def _power_of_two(kind: str, n: int) -> None:
+    if n & (n - 1):
+        lo = 1 << (n.bit_length() - 1)
+        raise ValueError(f"{kind} needs n a power of two (got {n}; use {lo} or {2 * lo})")
 
 
 def _lists(space: SpaceSpec) -> list[list[float]]:
@@ -72,12 +103,6 @@ def _bounds(space: SpaceSpec) -> tuple[FloatArray, FloatArray]:
 
 class _Listed(DoeMethod):
     sampled = False
-
-    def validate(self, space: SpaceSpec) -> None:
-        if space.n is not None:
-            raise ValueError(f"n is only used with lhs and sobol, not {self.name!r}")
-        if space.seed is not None:
-            raise ValueError(f"seed is only used with lhs and sobol, not {self.name!r}")
 
 
 class ListDoe(_Listed):
@@ -112,8 +137,10 @@ class GridDoe(_Listed):
 
 class _Sampled(DoeMethod):
     sampled = True
+    fields = frozenset({"n", "seed"})
 
     def validate(self, space: SpaceSpec) -> None:
+        super().validate(space)
         if space.n is None:
             raise ValueError(f"n is required with kind {self.name!r}")
         if not space.parameters:
@@ -152,10 +179,7 @@ class SobolDoe(_Sampled):
 
     def validate(self, space: SpaceSpec) -> None:
         super().validate(space)
-        n = int(space.n or 0)
-        if n & (n - 1):
-            lo = 1 << (n.bit_length() - 1)
-            raise ValueError(f"sobol needs n a power of two (got {n}; use {lo} or {2 * lo})")
+        _power_of_two("sobol", int(space.n or 0))
 
     def unit_sample(self, d: int, n: int, seed: int | None) -> FloatArray:
         from scipy.stats import qmc
@@ -165,8 +189,111 @@ class SobolDoe(_Sampled):
         return out
 
 
+def salib_problem(space: SpaceSpec) -> dict[str, Any]:
+    """SALib's problem definition of a sampled space: names (the parameter paths, in order),
+    ``num_vars`` and ``bounds`` ([low, high] per parameter, SI units)."""
+    low, high = _bounds(space)
+    return {"num_vars": len(low), "names": list(space.parameters),
+            "bounds": [[float(lo), float(hi)] for lo, hi in zip(low, high, strict=True)]}
+
+
+class SaltelliDoe(DoeMethod):
+    """Saltelli's sampling scheme for Sobol' indices (``SALib.sample.sobol.sample``): ``n``
+    base samples of a scrambled Sobol' sequence of dimension 2d (matrices A and B) and, per
+    base sample, A, the d matrices A_B^i and, with ``second_order``, the d matrices B_A^i."""
+
+    name = "saltelli"
+    sampled = True
+    fields = frozenset({"n", "seed", "second_order"})
+    description = ("Saltelli sample for Sobol' indices: n base samples (a power of two), "
+                   "n (2d + 2) runs with second_order (default), n (d + 2) without")
+
+    def validate(self, space: SpaceSpec) -> None:
+        super().validate(space)
+        if space.n is None:
+            raise ValueError("n is required with kind 'saltelli'")
+        if not space.parameters:
+            raise ValueError("kind 'saltelli' needs at least one parameter")
+
+    def check_field(self, field: str, value: int | bool, given: dict[str, Any]) -> None:
+        # SALib's Sobol' sequence keeps its balance properties (and the estimators their
+        # convergence rate) only for a power of two; scipy warns otherwise
+        if field == "n":
+            _power_of_two("saltelli", int(value))
+
+    def size(self, space: SpaceSpec) -> int:
+        d = len(space.parameters)
+        return int(space.n or 0) * ((2 * d + 2) if self.second_order(space) else (d + 2))
+
+    @staticmethod
+    def second_order(space: SpaceSpec) -> bool:
+        """Whether the space samples second-order indices (the default)."""
+        return space.second_order is not False
+
+    def sample(self, space: SpaceSpec) -> FloatArray:
+        from SALib.sample import sobol
+
+        out: FloatArray = sobol.sample(salib_problem(space), int(space.n or 0),
+                                       calc_second_order=self.second_order(space),
+                                       scramble=True, seed=space.seed)
+        return out
+
+
+class MorrisDoe(DoeMethod):
+    """Morris' elementary-effects design (``SALib.sample.morris.sample``): ``trajectories``
+    one-at-a-time trajectories of d + 1 points on a ``levels``-level grid of the bounds,
+    optionally the ``optimal_trajectories`` most spread of them (Campolongo et al. 2007)."""
+
+    name = "morris"
+    sampled = True
+    fields = frozenset({"seed", "trajectories", "levels", "optimal_trajectories"})
+    description = ("Morris elementary effects: trajectories of d + 1 runs on a levels-level "
+                   "grid (default 4) within bounds")
+
+    def validate(self, space: SpaceSpec) -> None:
+        super().validate(space)
+        if space.trajectories is None:
+            raise ValueError("trajectories is required with kind 'morris'")
+        if not space.parameters:
+            raise ValueError("kind 'morris' needs at least one parameter")
+        whole = [p for p in space.parameters if field_kind(p) == "int"]
+        if whole:  # a rounded step may vanish, and SALib finds each step's parameter from X
+            raise ValueError(f"morris needs real-valued fields; {whole[0]} is an integer field "
+                             "(use saltelli, or a grid of whole numbers)")
+        k = space.optimal_trajectories
+        if k is not None and not 2 <= k <= space.trajectories:
+            raise ValueError(f"optimal_trajectories ({k}) must be between 2 and trajectories "
+                             f"({space.trajectories})")
+
+    def check_field(self, field: str, value: int | bool, given: dict[str, Any]) -> None:
+        if field == "levels" and (int(value) < 2 or int(value) % 2):
+            raise ValueError(f"levels must be an even number of at least 2 (got {value}); "
+                             "SALib's Morris design is biased for odd levels")
+        if field == "trajectories" and int(value) < 2:
+            raise ValueError(f"needs at least 2 trajectories (got {value})")
+
+    def size(self, space: SpaceSpec) -> int:
+        r = space.optimal_trajectories or space.trajectories or 0
+        return int(r) * (len(space.parameters) + 1)
+
+    def sample(self, space: SpaceSpec) -> FloatArray:
+        from SALib.sample import morris
+
+        out: FloatArray = morris.sample(salib_problem(space), int(space.trajectories or 0),
+                                        num_levels=self.levels(space),
+                                        optimal_trajectories=space.optimal_trajectories,
+                                        seed=space.seed)
+        return out
+
+    @staticmethod
+    def levels(space: SpaceSpec) -> int:
+        """The grid levels p (SALib's default 4)."""
+        return int(space.levels or 4)
+
+
 #: Every method by name.
 DOE_METHODS: dict[str, DoeMethod] = {
-    m.name: m for m in (ListDoe(), GridDoe(), LatinHypercubeDoe(), SobolDoe())}
+    m.name: m for m in (ListDoe(), GridDoe(), LatinHypercubeDoe(), SobolDoe(), SaltelliDoe(),
+                        MorrisDoe())}
 if set(DOE_METHODS) != set(get_args(SpaceKind)):  # pragma: no cover - a programming error
     raise RuntimeError("SpaceKind must name exactly the methods of DOE_METHODS")

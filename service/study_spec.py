@@ -16,7 +16,15 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from service.design_paths import field_kind
 from service.doe import DOE_METHODS, SpaceKind
@@ -113,7 +121,7 @@ class AnalysisSpec(_Spec):
 
 
 class Range(_Spec):
-    """Bounds of a sampled parameter (lhs, sobol), in the SI unit of the design field."""
+    """Bounds of a sampled parameter (lhs, sobol, saltelli, morris), SI unit of the field."""
 
     low: Number = Field(description="lower bound, SI unit of the field")
     high: Number = Field(description="upper bound, SI unit of the field")
@@ -126,7 +134,7 @@ class Range(_Spec):
 
 
 class SpaceSpec(_Spec):
-    """The parameter space: design field path → values (list, grid) or bounds (lhs, sobol)."""
+    """The parameter space: design field path → values (list, grid) or bounds (sampled)."""
 
     kind: SpaceKind = Field(
         default="list",
@@ -134,13 +142,28 @@ class SpaceSpec(_Spec):
     parameters: dict[str, list[Number] | Range] = Field(
         default_factory=dict,
         description="design field path (e.g. 'supports.pinion.stiffness[0]') → list of values "
-                    "(list, grid) or {low, high} (lhs, sobol), in the field's SI unit; "
+                    "(list, grid) or {low, high} (lhs, sobol, saltelli, morris), in the "
+                    "field's SI unit; "
                     "empty: one run of the design as it is")
     n: Integer | None = Field(default=None, ge=1, le=MAX_RUNS,
-                          description="number of samples (lhs, sobol only)")
+                          description="number of samples (lhs, sobol); base samples of a "
+                                      "saltelli space (a power of two)")
     seed: Integer | None = Field(default=None, ge=0,
-                             description="sampler seed (lhs, sobol); default drawn at submission "
-                                         "and stored with the study")
+                             description="sampler seed (lhs, sobol, saltelli, morris); default "
+                                         "drawn at submission and stored with the study")
+    second_order: bool | None = Field(
+        default=None, description="saltelli: also sample second-order Sobol' indices (default "
+                                  "true; n (2d + 2) runs, else n (d + 2))")
+    trajectories: Integer | None = Field(
+        default=None, ge=1, le=MAX_RUNS,
+        description="morris: number of trajectories r generated, d + 1 runs each")
+    levels: Integer | None = Field(
+        default=None, ge=1, le=1000,
+        description="morris: grid levels p of each parameter's bounds, even (default 4)")
+    optimal_trajectories: Integer | None = Field(
+        default=None, ge=1, le=MAX_RUNS,
+        description="morris: keep the k most spread of the trajectories (2 <= k <= "
+                    "trajectories; Campolongo's optimisation)")
 
     @field_validator("parameters", mode="before")
     @classmethod
@@ -164,9 +187,17 @@ class SpaceSpec(_Spec):
                     raise ValueError(f"{path!r}: {spec_error_text(err)}") from None
             elif not isinstance(values, Range):
                 raise ValueError(f"{path!r}: give a list of values (list, grid) or "
-                                 "{low, high} (lhs, sobol)")
+                                 "{low, high} (lhs, sobol, saltelli, morris)")
             out[path] = values
         return out
+
+    @field_validator("n", "second_order", "trajectories", "levels", "optimal_trajectories")
+    @classmethod
+    def _method_field(cls, v: Any, info: ValidationInfo) -> Any:
+        kind = info.data.get("kind")
+        if v is not None and kind in DOE_METHODS and info.field_name is not None:
+            DOE_METHODS[kind].check_field(info.field_name, v, info.data)
+        return v
 
     @model_validator(mode="after")
     def _consistent(self) -> SpaceSpec:
@@ -179,6 +210,10 @@ class SpaceSpec(_Spec):
                 raise ValueError(f"parameters.{path}: {self.kind} needs a list of values, "
                                  "not {low, high}")
         method.validate(self)
+        if self.kind == "saltelli" and self.second_order is None:
+            self.second_order = True  # stored explicitly, as the seed is
+        if self.kind == "morris" and self.levels is None:
+            self.levels = 4
         if self.size > MAX_RUNS:
             raise ValueError(f"the space has {self.size} points, more than {MAX_RUNS}")
         return self
@@ -196,6 +231,10 @@ class StudySpec(_Spec):
     mesh: MeshSpec = Field(description="mesh source of every run")
     analysis: AnalysisSpec = Field(description="what every run computes")
     space: SpaceSpec = Field(default_factory=SpaceSpec, description="the runs' parameters")
+    reuse: bool = Field(
+        default=True, description="reuse the results of runs of this project with the same "
+                                  "content key (design variant, mesh source, analysis, solver "
+                                  "version); false computes every run again")
 
 
 def spec_error_text(err: ValidationError) -> str:

@@ -107,7 +107,7 @@ BAD_SPECS = [
     (spec({"kind": "grid", "parameters": {"backlash": [1e-4, "x"]}}),
      "space.parameters: 'backlash': value 1 ('x') is not a finite number"),
     (spec({"kind": "grid", "n": 3, "parameters": {"backlash": [1e-4]}}),
-     "space: n is only used with lhs and sobol, not 'grid'"),
+     "space: n is only used with lhs, sobol and saltelli, not 'grid'"),
     (spec({"kind": "grid", "parameters": {"backlash": [1e-4] * 101,
                                           "teeth.pinion": [11] * 101}}),
      "space: the space has 10201 points, more than 10000"),
