@@ -32,7 +32,7 @@ import os
 import random
 import time
 import uuid
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from email.utils import parsedate_to_datetime
@@ -472,6 +472,21 @@ class HypodynClient:
                                             json={"design_id": design_id, "spec": _read(spec)})
         return result
 
+    def derive(self, study_id: str, patch: Sequence[Mapping[str, Any]], *,
+               name: str | None = None, idempotency_key: str | None = None
+               ) -> dict[str, Any]:
+        """Derive a study from ``study_id``: its spec changed by the RFC 6902 ``patch``
+        (``[{"op": "replace", "path": "/space/parameters/backlash", "value": [1e-4]}]``),
+        named ``name`` (default: the parent's). The new study (``parent_id`` set); its runs
+        whose inputs are unchanged reuse the parent's results."""
+        headers = {IDEMPOTENCY_HEADER: idempotency_key} if idempotency_key else {}
+        body: dict[str, Any] = {"patch": [dict(op) for op in patch]}
+        if name is not None:
+            body["name"] = name
+        result: dict[str, Any] = self._json("POST", f"/studies/{study_id}/derive",
+                                            headers=headers, json=body)
+        return result
+
     def study(self, study_id: str) -> dict[str, Any]:
         """The study with its progress counts."""
         result: dict[str, Any] = self._json("GET", f"/studies/{study_id}")
@@ -525,6 +540,46 @@ class HypodynClient:
         with ``extra`` also each point's per-interface arrays and harmonics (``extra``)."""
         params = [("filter", f) for f in filters] + ([("include", "extra")] if extra else [])
         return self._all(f"/studies/{study_id}/points", params)
+
+    def kpis(self, study_id: str, filters: Iterable[str] = (), *, sort: str = "index",
+             order: Literal["asc", "desc"] = "asc") -> list[dict[str, Any]]:
+        """The study's KPI table: one row per run (id, index, state, ``reused_from``,
+        ``param.<path>`` per parameter, the stored figures of merit, SI units) matching all
+        ``filters`` (``"max_dte_rms>2e-6"``, ``"param.operating.pinion_torque>=100"``),
+        sorted on ``sort`` (missing values last)."""
+        params = [("filter", f) for f in filters] + [("sort", sort), ("order", order)]
+        return self._all(f"/studies/{study_id}/kpis", params)
+
+    def export_kpis(self, study_id: str, path: Path | None = None,
+                    fmt: ExportFormat | None = None, filters: Iterable[str] = (), *,
+                    sort: str = "index", order: Literal["asc", "desc"] = "asc") -> bytes:
+        """The study's KPI table as CSV or Parquet (default from ``path``'s suffix, else
+        Parquet); written to ``path`` when given."""
+        fmt = fmt or ("csv" if path is not None and path.suffix.lower() == ".csv"
+                      else "parquet")
+        params = [("filter", f) for f in filters] + [("sort", sort), ("order", order)]
+        content = self._request("GET", f"/studies/{study_id}/kpis.{fmt}", params=params).content
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(content)
+        return content
+
+    def sensitivity(self, study_id: str, kpi: str) -> dict[str, Any]:
+        """Sensitivity indices of ``kpi`` over a saltelli or morris study: Sobol' S1, ST (S2)
+        with confidence half-widths, or Morris mu, mu_star, sigma, mu_star_conf, per
+        parameter (``indices[path][name]``)."""
+        result: dict[str, Any] = self._json("GET", f"/studies/{study_id}/sensitivity",
+                                            params={"kpi": kpi})
+        return result
+
+    def sensitivity_plot(self, study_id: str, kpi: str, path: Path | None = None) -> bytes:
+        """PNG bar plot of ``kpi``'s sensitivity indices; written to ``path`` when given."""
+        content = self._request("GET", f"/studies/{study_id}/plots/sensitivity.png",
+                                params={"kpi": kpi}).content
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(content)
+        return content
 
     def run(self, run_id: str) -> dict[str, Any]:
         result: dict[str, Any] = self._json("GET", f"/runs/{run_id}")

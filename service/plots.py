@@ -593,3 +593,35 @@ def sweep_overlay_figure(curves: Sequence[OverlayCurve], *, color_by: str, title
             bar.set_ticks(distinct, labels=[f"{v:g}" for v in distinct])
     _title(fig, title, subtitle)
     return fig
+
+
+def sensitivity_figure(method: str, parameters: Sequence[str],
+                       indices: Mapping[str, Mapping[str, float | None]], *, title: str,
+                       subtitle: str = "") -> Figure:
+    """Bars of sensitivity indices per parameter: Sobol' ``S1`` and ``ST`` with their
+    confidence half-widths as whiskers (``method`` 'saltelli'), or Morris ``mu_star`` with
+    whiskers of ``mu_star_conf`` beside ``sigma`` ('morris'); a None index is drawn as 0 and
+    marked 'n/a'. ``indices[path][name]`` as :class:`service.sensitivity.Sensitivity` gives."""
+    bars = (("S1", "S1_conf", "first order S1"), ("ST", "ST_conf", "total ST")) \
+        if method == "saltelli" else (("mu_star", "mu_star_conf", "μ*"), ("sigma", None, "σ"))
+    fig = Figure(figsize=(max(6.0, 1.2 * len(parameters) + 3), 4.5), layout="constrained")
+    ax = fig.subplots()
+    x = np.arange(len(parameters), dtype=float)
+    width = 0.38
+    for k, (name, conf, label) in enumerate(bars):
+        values = [indices[p].get(name) for p in parameters]
+        errors = [indices[p].get(conf) if conf else None for p in parameters]
+        heights = [v if v is not None else 0.0 for v in values]
+        yerr = [e if e is not None else 0.0 for e in errors] if conf else None
+        offset = (k - 0.5) * width
+        ax.bar(x + offset, heights, width, yerr=yerr, capsize=4, label=label)
+        for xi, v in zip(x + offset, values, strict=True):
+            if v is None:
+                ax.annotate("n/a", (xi, 0.0), ha="center", va="bottom", fontsize=7)
+    ax.set_xticks(x, list(parameters), rotation=15 if len(parameters) > 3 else 0, fontsize=8)
+    ax.set_ylabel("Sobol' index" if method == "saltelli" else "elementary effect")
+    ax.axhline(0.0, color="black", lw=0.6)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize=8)
+    _title(fig, title, subtitle)
+    return fig

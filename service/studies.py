@@ -4,8 +4,9 @@
 (:func:`expand_space`, by the space's method of :mod:`service.doe`), validates every design
 variant *before* writing anything, and adds the study, one run per parameter point and one
 outbox message per run (sent by :func:`service.outbox.dispatch_pending` after the caller
-commits). A run is computed in chunks (:func:`chunk_plan`): a few sweep points each, so a
-long sweep is resumable and its progress visible. What happens to a study and its runs
+commits), with each run's numeric parameters as ``run_parameters`` rows (filterable). A run
+is computed in chunks (:func:`chunk_plan`): a few sweep points each, so a long sweep is
+resumable and its progress visible. What happens to a study and its runs
 afterwards (claims, ends, cancellation, resubmission) is :mod:`service.lifecycle`.
 """
 
@@ -18,11 +19,18 @@ from typing import Literal
 import numpy as np
 from sqlalchemy.orm import Session
 
-from service import repository
+from service import repository, reuse
 from service.db import models
 from service.design_paths import FieldPathError, ParameterValue, field_kind, with_parameters
 from service.doe import DOE_METHODS
-from service.lifecycle import RunState, StudyState
+from service.kpis import parameter_rows
+from service.lifecycle import (
+    LIVE_RUN_STATES,
+    RunState,
+    StudyState,
+    lock_run_and_study,
+    settle_study,
+)
 from service.outbox import enqueue_chunk
 from service.settings import Settings
 from service.study_spec import AnalysisSpec, SpaceSpec, StudySpec, StudySpecError
@@ -162,13 +170,20 @@ def variant_of(base: Design, parameters: dict[str, ParameterValue],
 
 def submit_study(session: Session, *, project_id: uuid.UUID, design: models.Design,
                  spec: StudySpec, idempotency_key: str | None = None,
-                 chunk_points: int | None = None) -> models.Study:
+                 chunk_points: int | None = None,
+                 parent_id: uuid.UUID | None = None) -> models.Study:
     """Add a study, its runs and their outbox messages; flushes, never commits.
 
     Everything is validated before the first row is added. ``idempotency_key`` is recorded on
     the study (one study per key and project: a second one is an IntegrityError); replaying a
     request that carried it is :mod:`service.idempotency`'s. ``chunk_points`` (default
     ``Settings().sweep_chunk_points``) fixes the run's chunking for every worker.
+    ``parent_id``: the study this one is derived from.
+
+    Every run gets its :func:`service.reuse.content_key`. Unless ``spec.reuse`` is false, a
+    run whose key equals a succeeded run's in the project is born succeeded with a copy of
+    its results (``reused_from``), and one whose key equals a run still being computed waits
+    for it, undispatched (:mod:`service.reuse`); the others get their first chunk's message.
     """
     spec, points = validate_study(session, project_id=project_id, design=design, spec=spec)
     if chunk_points is None:
@@ -178,18 +193,67 @@ def submit_study(session: Session, *, project_id: uuid.UUID, design: models.Desi
     study = models.Study(id=uuid.uuid4(), project_id=project_id, design_id=design.id,
                          name=spec.name, idempotency_key=idempotency_key,
                          spec=spec.model_dump(mode="json"), state=StudyState.queued,
-                         n_runs=len(points))
+                         n_runs=len(points), parent_id=parent_id)
     session.add(study)
     session.flush()
-    for i, parameters in enumerate(points):
+    keys = run_keys(session, design, spec, points)
+    done, live = reuse.find_sources(session, project_id, keys) if spec.reuse else ({}, {})
+    first: dict[str, uuid.UUID] = {}  # this study's first run of each key, computed once
+    for i, (parameters, key) in enumerate(zip(points, keys, strict=True)):
         run = models.Run(id=uuid.uuid4(), study_id=study.id, index=i, parameters=parameters,
                          state=RunState.queued, attempts=0, generation=1, lease=None,
                          chunks_total=n_chunks, chunks_done=0, points_total=n_points,
-                         points_done=0, checkpoint={"chunk_points": chunk_points, "states": {}})
+                         points_done=0, checkpoint={"chunk_points": chunk_points, "states": {}},
+                         content_key=key)
         session.add(run)
-        enqueue_chunk(session, run, 0)
+        session.add_all(parameter_rows(run))
+        session.flush()
+        if not (spec.reuse and _reused(session, run, done.get(key), live.get(key),
+                                       first.get(key))):
+            enqueue_chunk(session, run, 0)
+        first.setdefault(key, run.id)
     session.flush()
+    settle_study(session, study)
     return study
+
+
+def run_keys(session: Session, design: models.Design, spec: StudySpec,
+             points: list[dict[str, ParameterValue]], version: str | None = None) -> list[str]:
+    """The :func:`service.reuse.content_key` of each run of ``points`` (``version``: the
+    solver version, default the installed one)."""
+    dataset_hash = None
+    if spec.mesh.kind == "ltca":
+        dataset = session.get_one(models.LtcaDataset, spec.mesh.ltca_dataset_id)
+        dataset_hash = dataset.content_hash
+    base = parse_design(design.body)
+    return [reuse.content_key(variant=variant_of(base, parameters), mesh=spec.mesh,
+                              analysis=spec.analysis, ltca_content_hash=dataset_hash,
+                              version=version) for parameters in points]
+
+
+def _reused(session: Session, run: models.Run, done: uuid.UUID | None,
+            live: uuid.UUID | None, sibling: uuid.UUID | None) -> bool:
+    """Give the new ``run`` the results of the succeeded run ``done``, or make it wait for the
+    live run ``live`` of another study (locked, so it cannot end unseen by this transaction)
+    or for ``sibling``, the first run of its own study with its key; False when it must be
+    computed."""
+    if done is not None:
+        reuse.copy_results(session, session.get_one(models.Run, done), run)
+        return True
+    if live is None:
+        if sibling is None:
+            return False
+        reuse.mark_waiting(run, sibling)  # committed with it: cannot end unseen
+        return True
+    locked = lock_run_and_study(session, live)
+    source = locked[1] if locked is not None else None
+    if source is not None and source.state == RunState.succeeded:
+        reuse.copy_results(session, source, run)
+        return True
+    if source is None or source.state not in LIVE_RUN_STATES or reuse.is_waiting(source):
+        return _reused(session, run, None, None, sibling)  # it ended: the sibling computes
+    reuse.mark_waiting(run, live)
+    return True
 
 
 # --------------------------------------------------------------------------------------------

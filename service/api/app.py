@@ -20,7 +20,7 @@ from service.api.docs import install_docs
 from service.api.errors import register_error_handlers
 from service.api.metrics import install_metrics
 from service.api.middleware import BodyLimitMiddleware, DatabaseOutageMiddleware
-from service.api.routes import designs, durability, ltca, results, studies
+from service.api.routes import designs, durability, kpis, ltca, results, sensitivity, studies
 from service.db.session import engine_for
 from service.export import hypodyn_version
 from service.schemas.common import Message, ValidationProblem
@@ -108,6 +108,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     api.include_router(ltca.router)
     api.include_router(studies.router)
     api.include_router(results.router)
+    api.include_router(kpis.router)
+    api.include_router(sensitivity.router)
     api.include_router(durability.router)
     app.include_router(api)
     app.include_router(_health_router())

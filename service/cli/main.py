@@ -16,6 +16,7 @@ from typing import Annotated
 
 import typer
 
+from service.cli import analytics as analytics_cli
 from service.cli import report as report_cli
 from service.cli import server as server_cli
 from service.cli import studies as studies_cli
@@ -62,6 +63,7 @@ app.command("report")(report_cli.report)
 server_cli.register(app)    # serve, admin, submit, status, results, durability-remote
 studies_cli.register(app)   # studies list|show|cancel|resubmit|plot, runs show
 worker_cli.register(app)    # worker, study run
+analytics_cli.register(app)  # sensitivity, export --optuna
 
 DesignArg = Annotated[Path, typer.Argument(help="design JSON file (SI units)")]
 LtcaOpt = Annotated[Path | None, typer.Option("--ltca", help="LTCA file, neutral format")]

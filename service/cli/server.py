@@ -396,10 +396,51 @@ def client_session(server: str, token: str) -> Iterator[HypodynClient]:
             fail(f"cannot reach {server}: {exc}", code=1)
 
 
+def _set_patch(sets: list[str], parent_spec: dict[str, Any]) -> list[dict[str, Any]]:
+    """The RFC 6902 patch of ``--set PATH=VALUE`` options on the parent's spec: the space
+    parameter PATH's values become VALUE (a JSON list as given, a number as a one-value
+    list); a PATH not in the space is added to it. In a ``list`` space (runs pair the i-th
+    values) a single value is repeated for every run."""
+    space = parent_spec.get("space") or {}
+    present = space.get("parameters") or {}
+    values: dict[str, Any] = {}
+    for option in sets:
+        path, sep, text = option.partition("=")
+        path = path.strip()
+        if not sep or not path:
+            fail(f"--set {option!r}: give PATH=VALUE, e.g. --set backlash=1.2e-4")
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            fail(f"--set {path}: {text!r} is neither a number nor a JSON list")
+        if isinstance(value, bool) or not isinstance(value, int | float | list):
+            fail(f"--set {path}: {text!r} is neither a number nor a JSON list")
+        values[path] = value if isinstance(value, list) else [value]
+    if space.get("kind", "list") == "list":
+        merged = {**present, **values}
+        runs = max((len(v) for v in merged.values() if isinstance(v, list)), default=1)
+        values.update({path: v * runs for path, v in merged.items()
+                       if isinstance(v, list) and len(v) == 1 and runs > 1})
+    return [{"op": "replace" if path in present else "add",
+             "path": "/space/parameters/" + path.replace("~", "~0").replace("/", "~1"),
+             "value": value} for path, value in values.items()]
+
+
 def submit(
-    study_file: Annotated[Path, typer.Argument(help="study file (JSON): design, spec, ltca")],
     server: ServerOpt,
     token: TokenOpt,
+    study_file: Annotated[Path | None, typer.Argument(
+        help="study file (JSON): design, spec, ltca (not with --from)")] = None,
+    from_study: Annotated[str | None, typer.Option(
+        "--from", help="derive from this study: its spec, changed by --set", metavar="STUDY_ID",
+        show_default=False)] = None,
+    sets: Annotated[list[str] | None, typer.Option(
+        "--set", help="with --from: PATH=VALUE sets space parameter PATH's values (a JSON list, "
+                      "or a number for one value, repeated for every run of a list space; "
+                      "a new PATH is added). Repeatable",
+        metavar="PATH=VALUE", show_default=False)] = None,
+    name: Annotated[str | None, typer.Option(
+        "--name", help="with --from: the new study's name (default: the parent's)")] = None,
     idempotency_key: Annotated[str | None, typer.Option(
         "--idempotency-key", help="retry-safe: the same key returns the same study")] = None,
     wait: Annotated[bool, typer.Option(
@@ -408,12 +449,23 @@ def submit(
     timeout: Annotated[float, typer.Option("--timeout", help="--wait limit, s")] = 3600.0,
     json: JsonOpt = False,
 ) -> None:
-    """Submit a study file; prints the study id at once.
+    """Submit a study file, or derive one from a study (--from, --set); prints the study id
+    at once.
 
     With --json, prints the study instead (with --wait, the final one). Paths in the study
-    file are relative to the study file's folder."""
-    from service.lifecycle import StudyState
-
+    file are relative to the study file's folder. A derived study records its parent and
+    reuses the results of its runs whose inputs are unchanged."""
+    if (study_file is None) == (from_study is None):
+        fail("give a study file or --from STUDY_ID (not both)")
+    if from_study is None and (sets or name is not None):
+        fail("--set and --name go with --from STUDY_ID")
+    if from_study is not None:
+        with client_session(server, token) as client:
+            patch = _set_patch(sets or [], client.study(from_study)["spec"])
+            study = client.derive(from_study, patch, name=name, idempotency_key=idempotency_key)
+            _submitted(client, study, wait, timeout, json)
+        return
+    assert study_file is not None
     doc = load_study_file(study_file)
     if doc.design is None and doc.design_id is None:
         fail(f"{study_file}: a bare study spec has no design; give the study file "
@@ -430,17 +482,26 @@ def submit(
             spec["mesh"] = {**(mesh if isinstance(mesh, dict) else {}), "kind": "ltca",
                             "ltca_dataset_id": dataset["id"]}
         study = client.submit_study(design_id, spec, idempotency_key=idempotency_key)
-        if not json:  # the id first, so `STUDY=$(hypodyn submit f.json --wait)` holds only it
-            typer.echo(study["id"])
-            sys.stdout.flush()
-        if wait:
-            study = _follow(client, study["id"], timeout)
-            if json:
-                print_json(study)
-            if study["state"] != StudyState.completed:
-                _report_failure(client, study)
-                raise typer.Exit(1)
-    if json and not wait:
+        _submitted(client, study, wait, timeout, json)
+
+
+def _submitted(client: HypodynClient, study: dict[str, Any], wait: bool, timeout: float,
+               as_json: bool) -> None:
+    """Print a submitted study's id (or, ``as_json``, the study) and with ``wait`` follow it
+    to its end (exit 1 unless it completed)."""
+    from service.lifecycle import StudyState
+
+    if not as_json:  # the id first, so `STUDY=$(hypodyn submit f.json --wait)` holds only it
+        typer.echo(study["id"])
+        sys.stdout.flush()
+    if wait:
+        study = _follow(client, study["id"], timeout)
+        if as_json:
+            print_json(study)
+        if study["state"] != StudyState.completed:
+            _report_failure(client, study)
+            raise typer.Exit(1)
+    elif as_json:
         print_json(study)
 
 
@@ -503,6 +564,8 @@ def status(study_id: Annotated[str, typer.Argument(help="study id")], server: Se
     table.add_row(str(study["n_runs"]), *(str(p[k]) for k in states),
                   f"{p['points_done']}/{p['points_total']}")
     console.print(table)
+    if study.get("parent_id"):
+        console.print(f"derived from study {study['parent_id']}")
 
 
 #: Columns of the results table printed on the terminal (all of them go to --out and --json).

@@ -1,4 +1,4 @@
-"""``hypodyn studies list|show|cancel|resubmit|plot`` and ``hypodyn runs show``: the study and
+"""``hypodyn studies list|show|cancel|resubmit|plot|kpis`` and ``hypodyn runs show``: the study and
 run operations of the API from the command line (``--server``/``--token`` or
 ``HYPODYN_SERVER``/``HYPODYN_TOKEN``, as ``hypodyn submit``). Every command takes ``--json``;
 tables on a pipe are never wrapped."""
@@ -6,7 +6,7 @@ tables on a pipe are never wrapped."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import typer
 
@@ -195,6 +195,63 @@ def plot_study(
     if not rows:
         fail(f"study {study_id} ({study['state']}) has no results yet")
     save_figure(overlay_figure(study, rows, color_by), out)
+
+
+#: KPI columns ``hypodyn studies kpis`` shows in its table (the file and --json have all).
+_KPI_TABLE = ("max_dte_rms", "max_dte_rms_hz", "max_dte_peak_to_peak", "max_dynamic_force_rms",
+              "max_dynamic_factor", "max_pair_force", "contact_loss", "jumps",
+              "hysteresis_width_hz")
+_DURABILITY_TABLE = ("min_safety_factor_bending", "min_safety_factor_contact",
+                     "max_damage_per_block")
+
+
+@studies_app.command("kpis")
+def study_kpis(
+    study_id: StudyArg,
+    server: ServerOpt,
+    token: TokenOpt,
+    filter: Annotated[list[str] | None, typer.Option(
+        "--filter", help="keep runs matching 'column op value' (repeat for AND): a KPI "
+                         "column, index, state, contact_loss or param.<field path>, SI "
+                         "units, e.g. max_dte_rms>2e-6 or param.operating.pinion_torque>=100"
+    )] = None,
+    sort: Annotated[str, typer.Option(
+        "--sort", help="column to sort on (index, state, a KPI or param.<path>)")] = "index",
+    order: Annotated[Literal["asc", "desc"], typer.Option(
+        "--order", help="sort order (missing values last either way)")] = "asc",
+    out: Annotated[Path | None, typer.Option(
+        "--out", help="write the whole table here instead (.csv or .parquet; units and "
+                      "provenance in the Parquet metadata)")] = None,
+    json: JsonOpt = False,
+) -> None:
+    """One row per run: index, parameters, state and its figures of merit (max DTE RMS and
+    peak-to-peak and their frequencies, max dynamic force and factor, max tooth-pair force,
+    contact loss, jumps, hysteresis; min safety factors and max damage once a durability
+    analysis ran). SI units."""
+    from rich.table import Table
+
+    if out is not None and out.suffix.lower() not in (".csv", ".parquet"):
+        fail(f"--out must end in .csv or .parquet, not {out.suffix!r}")
+    with client_session(server, token) as client:
+        if out is not None:
+            client.export_kpis(study_id, out, filters=filter or [], sort=sort, order=order)
+            err_console.print(f"wrote {out}", highlight=False)
+            return
+        rows = client.kpis(study_id, filter or [], sort=sort, order=order)
+    if json:
+        print_json(rows)
+        return
+    params = list(dict.fromkeys(k for r in rows for k in r if k.startswith("param.")))
+    kpis = [*_KPI_TABLE, *(k for k in _DURABILITY_TABLE
+                           if any(r.get(k) is not None for r in rows))]
+    table = Table(title=f"study {study_id}: {len(rows)} runs (SI units)")
+    for col in ("run", *params, "state", *kpis):
+        table.add_column(col.removeprefix("param."), justify="left" if col == "state"
+                         else "right")
+    for r in rows:
+        table.add_row(str(r["index"]), *(_cell(r.get(p)) for p in params), r["state"],
+                      *(_cell(r.get(k)) for k in kpis))
+    console.print(table)
 
 
 @runs_app.command("show")

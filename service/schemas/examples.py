@@ -76,6 +76,26 @@ STUDY_EXAMPLES: dict[str, Any] = {
             },
         },
     },
+    "saltelli": {
+        "summary": "Saltelli design for Sobol' indices over torque and mesh damping (48 runs)",
+        "description": "8 base samples (seed 1) of a Saltelli design over the pinion torque "
+                       "and the mesh damping ratio, second order: 8 × (2·2 + 2) = 48 runs, "
+                       "each an LTI frequency response on the design's constant mesh (20 "
+                       "points, 500-4500 Hz). Once completed, GET /studies/{id}/sensitivity"
+                       "?kpi=max_dte_rms gives S1, ST and S2." + _REPLACE_ID,
+        "value": {
+            "design_id": DESIGN_ID_PLACEHOLDER,
+            "spec": {
+                "name": "sensitivity of DTE to torque and mesh damping",
+                "mesh": {"kind": "constant"},
+                "analysis": {"kind": "lti",
+                             "sweep": {"start_hz": 500.0, "stop_hz": 4500.0, "n": 20}},
+                "space": {"kind": "saltelli", "n": 8, "seed": 1, "parameters": {
+                    "operating.pinion_torque": {"low": 50.0, "high": 300.0},
+                    "damping.mesh_ratio": {"low": 0.02, "high": 0.06}}},
+            },
+        },
+    },
     "modes": {
         "summary": "Natural frequencies of the design as it is (seconds)",
         "description": "One run: the modes of the 14-DOF model with the constant "
@@ -85,6 +105,26 @@ STUDY_EXAMPLES: dict[str, Any] = {
             "spec": {"name": "modes", "mesh": {"kind": "constant"},
                      "analysis": {"kind": "modes"}},
         },
+    },
+}
+
+#: POST /api/v1/studies/{study_id}/derive (for a study of the example 'torque-sweep').
+DERIVE_EXAMPLES: dict[str, Any] = {
+    "more-torques": {
+        "summary": "One more torque: the two existing runs reused, one computed",
+        "description": "For the study example 'torque-sweep': the torque list becomes 200, 400 "
+                       "and 600 N·m; the runs at 200 and 400 N·m copy the parent's results "
+                       "(`reused_from`), only 600 N·m is computed.",
+        "value": {"patch": [{"op": "replace", "path": "/space/parameters/operating.pinion_torque",
+                             "value": [200.0, 400.0, 600.0]}],
+                  "name": "three torques"},
+    },
+    "another-backlash": {
+        "summary": "Both torques again at another backlash (every run computed)",
+        "description": "Adds the backlash (m) to the parameter space, one value per run of the "
+                       "list space; a new design variant, so nothing is reused.",
+        "value": {"patch": [{"op": "add", "path": "/space/parameters/backlash",
+                             "value": [1.2e-4, 1.2e-4]}]},
     },
 }
 

@@ -29,3 +29,9 @@ class RunRead(Resource):
     worker: str
     error: str = Field(description="why the run failed ('' otherwise)")
     summary: dict[str, Any] | None = Field(description="run-level results (modes, LTI peaks)")
+    content_key: str | None = Field(
+        default=None, description="SHA-256 of the run's inputs (design variant, mesh source, "
+                                  "analysis, solver version); equal keys give equal results")
+    reused_from: uuid.UUID | None = Field(
+        default=None, description="the run whose stored results this run copied (or, while "
+                                  "queued, waits for); null when computed")

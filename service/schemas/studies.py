@@ -40,6 +40,8 @@ class StudyCreated(OutputModel):
     id: uuid.UUID
     n_runs: int = Field(description="runs the parameter space expanded into")
     state: StudyState
+    parent_id: uuid.UUID | None = Field(
+        default=None, description="the study this one was derived from, if any")
 
 
 class StudyRead(Resource):
@@ -51,6 +53,8 @@ class StudyRead(Resource):
     idempotency_key: str | None
     finished: UtcDatetime | None = Field(description="when the last run ended, UTC")
     spec: dict[str, Any] = Field(description="the validated study specification")
+    parent_id: uuid.UUID | None = Field(
+        default=None, description="the study this one was derived from, if any")
     progress: StudyProgress
 
 
@@ -62,6 +66,16 @@ class StudySummary(Resource):
     state: StudyState
     n_runs: int
     finished: UtcDatetime | None
+
+
+class StudyDerive(InputModel):
+    """A study derived from another: the parent's specification changed by a JSON patch."""
+
+    patch: list[dict[str, Any]] = Field(
+        description="RFC 6902 operations on the parent's spec (paths like /space/parameters/"
+                    "backlash, /analysis/sweep/n); runs left unchanged reuse the parent's")
+    name: str | None = Field(default=None, max_length=200,
+                             description="the new study's name (default: the parent's)")
 
 
 class ResubmitResult(OutputModel):

@@ -22,15 +22,19 @@ from service.db.models import (
     DurabilityDamage,
     Project,
     Run,
+    RunKpi,
     Study,
 )
 from service.durability.results import WorstTooth, worst_teeth
 from service.export import hypodyn_version
 from service.kpis import (
+    DURABILITY_KPI_COLUMNS,
+    DURABILITY_KPIS,
     KPI_COLUMNS,
     RunCurves,
     RunKpis,
     is_continuation,
+    kpis_of_row,
     run_curves,
     run_kpis,
     study_curves,
@@ -49,7 +53,10 @@ MAX_COMPARED = 20
 
 @dataclass(frozen=True)
 class RunRow:
-    """One run in a table: identity, state, its parameter values and figures of merit."""
+    """One run in a table: identity, state, its parameter values and figures of merit
+    (stored ones where the run has them, else computed from its points so far) with the
+    durability KPIs of the newest analysis covering it (:data:`DURABILITY_KPIS`, None
+    without one)."""
 
     id: uuid.UUID
     study_id: uuid.UUID
@@ -61,6 +68,12 @@ class RunRow:
     error: str
     kpis: RunKpis
     curves: RunCurves
+    durability: dict[str, float | None] = field(
+        default_factory=lambda: dict.fromkeys(DURABILITY_KPIS))
+
+    def kpi(self, name: str) -> Any:
+        """The value of KPI column ``name`` (a :data:`KPI_COLUMNS` or durability one)."""
+        return self.durability[name] if name in self.durability else getattr(self.kpis, name)
 
     def plot_json(self, label: str = "") -> dict[str, Any]:
         """The run as the overlay plots read it (``hypodyn.js``)."""
@@ -83,6 +96,14 @@ class StudyPage:
     @property
     def terminal(self) -> bool:
         return self.study.state in TERMINAL_STUDY_STATES
+
+    @property
+    def kpi_columns(self) -> tuple[tuple[str, str, float, str], ...]:
+        """The runs table's KPI columns: :data:`KPI_COLUMNS`, and the durability ones when
+        some run has them."""
+        if any(v is not None for r in self.runs for v in r.durability.values()):
+            return (*KPI_COLUMNS, *DURABILITY_KPI_COLUMNS)
+        return KPI_COLUMNS
 
 
 @dataclass(frozen=True)
@@ -118,16 +139,24 @@ def progress_of(session: Session, project: Project, ids: Iterable[uuid.UUID]
 
 
 def _run_rows(session: Session, study: Study, runs: Sequence[Run]) -> list[RunRow]:
-    """Rows with curves and KPIs of ``runs`` (of ``study``), reading the points once."""
+    """Rows with curves and KPIs of ``runs`` (of ``study``), reading the points once: the
+    stored KPIs (``run_kpis``) where a run has them, computed from the curves otherwise (runs
+    still running, or from before KPIs were stored)."""
     curves = study_curves(session, study)
+    stored = {k.run_id: k for k in session.scalars(
+        select(RunKpi).where(RunKpi.study_id == study.id))}
     empty = RunCurves(curves={})
     rows = []
     for run in runs:
         rc = curves.get(run.id, empty)
+        kept = stored.get(run.id)
+        kpis = kpis_of_row(kept) if kept is not None else run_kpis(rc)
+        durability = {k: getattr(kept, k) if kept is not None else None
+                      for k in DURABILITY_KPIS}
         rows.append(RunRow(id=run.id, study_id=study.id, index=run.index, state=run.state,
                            parameters=dict(run.parameters), points_done=run.points_done,
                            points_total=run.points_total, error=run.error,
-                           kpis=run_kpis(rc), curves=rc))
+                           kpis=kpis, curves=rc, durability=durability))
     return rows
 
 
@@ -153,11 +182,24 @@ def study_page(session: Session, project: Project, study_id: uuid.UUID) -> Study
                   "solver version": hypodyn_version(),
                   "submitted": when_utc(study.created),
                   "finished": when_utc(study.finished) or "—",
-                  "idempotency key": study.idempotency_key or "—"}
+                  "idempotency key": study.idempotency_key or "—",
+                  "derived from": str(study.parent_id) if study.parent_id else "—",
+                  "runs reused (copied from equal runs)": _reused_label(study.runs)}
     return StudyPage(study=study, design=design, progress=study_progress(session, study),
                      runs=runs, varied=varied_parameters(study, study.runs),
                      spec_sections=sections,
                      provenance=provenance, analyses=analyses_of(session, study))
+
+
+def _reused_label(runs: list[Run]) -> str:
+    """How many runs copied another's results (``service.reuse``), with their sources."""
+    reused = [(run.index, run.reused_from) for run in runs if run.reused_from is not None
+              and run.state == "succeeded"]
+    if not reused:
+        return "none"
+    shown = ", ".join(f"run {i} ← {source}" for i, source in reused[:5])
+    more = f", … ({len(reused) - 5} more)" if len(reused) > 5 else ""
+    return f"{len(reused)} of {len(runs)}: {shown}{more}"
 
 
 def analyses_of(session: Session, study: Study, run: Run | None = None) -> list[AnalysisView]:

@@ -26,6 +26,7 @@ from service import repository
 from service.api.authgate import authenticate_token
 from service.api.deps import SessionDep, SettingsDep
 from service.api.routes.results import png_response, report_filename
+from service.api.routes.sensitivity import sensitivity_png_of
 from service.db.models import Design, Study
 from service.export import MEDIA_TYPES, study_points_file, study_tooth_histories_file
 from service.kpis import KPI_COLUMNS
@@ -349,6 +350,15 @@ def study_tooth_histories(study_id: str, session: SessionDep, me: SignedInDep) -
         found, session.get_one(Design, found.design_id),
         repository.iter_study_tooth_histories(session=session, study=found))
     return _attachment(content, MEDIA_TYPES["parquet"], filename)
+
+
+@router.get("/studies/{study_id}/plots/sensitivity.png")
+def study_sensitivity_png(study_id: str, session: SessionDep, settings: SettingsDep,
+                          me: SignedInDep, kpi: Annotated[str, Query(max_length=64)]
+                          = "max_dte_rms") -> Response:
+    """The bar plot of ``GET /api/v1/studies/{id}/plots/sensitivity.png`` (409 for a study
+    that is not a saltelli or morris design, or not finished)."""
+    return sensitivity_png_of(settings, session, _project_study(session, me, study_id), kpi)
 
 
 @router.get("/studies/{study_id}/report")

@@ -8,7 +8,8 @@ API tests (settings of :data:`~tests.kit.databases.API_SETTINGS`, database ``hyp
 
 * ``database``: session-scoped, parametrized ``sqlite`` / ``postgresql``; ``settings``: it,
   emptied; ``app``: one app per database; ``api``: clients ``api.a`` / ``api.b`` authenticated
-  as projects A and B, ``api.anon`` with no token.
+  as projects A and B, ``api.anon`` with no token; ``pool``: ``api`` with the embedded worker
+  pool running.
 
 Worker and submission tests (:data:`~tests.kit.databases.WORKER_SETTINGS`, database
 ``hypodyn_worker_test``):
@@ -91,6 +92,16 @@ def api(settings: Settings, app: FastAPI) -> Iterator[Api]:
           TestClient(app, base_url=base, headers={"Authorization": f"Bearer {tb.token}"}) as b,
           TestClient(app, base_url=base) as anon):
         yield Api(settings, a, b, anon, ta, tb)
+
+
+@pytest.fixture()
+def pool(api: Api) -> Iterator[Api]:
+    """``api`` with the embedded worker pool running on its database (stopped afterwards)."""
+    from worker.embedded import start_embedded_pool, stop_embedded_pool
+
+    start_embedded_pool(api.settings)
+    yield api
+    stop_embedded_pool()
 
 
 # --------------------------------------------------------------------------------------------

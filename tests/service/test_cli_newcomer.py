@@ -129,6 +129,7 @@ def test_admin_commands_refuse_to_start_a_data_folder_silently(
     (["nltv"], ["<independent|continuation>", "<up|down|both>", "<single|multi>"]),
     (["durability"], ["<half|periodic>", "<original|elementary|haibach>"]),
     (["serve"], ["<critical|error|warning|info|debug|trace>"]),
+    (["studies", "kpis"], ["<asc|desc>"]),
 ])
 def test_closed_sets_of_choices_are_listed_by_help(command: list[str], listed: list[str]
                                                    ) -> None:

@@ -1,6 +1,6 @@
 """The client commands against a real ``hypodyn serve`` (embedded, SQLite), run as a user runs
 them, through pipes: ``submit --wait`` (the id first, progress on stderr, exit 1 when the study
-is cancelled), ``studies list|show|cancel|resubmit|plot``, ``runs show``, unwrapped tables,
+is cancelled), ``studies list|show|cancel|resubmit|plot|kpis``, ``runs show``, unwrapped tables,
 and ``study run`` on the same study file."""
 
 from __future__ import annotations
@@ -107,6 +107,36 @@ def test_studies_list_and_plots(study: str, env: dict[str, str], tmp_path: Path)
     png = tmp_path / "run.png"
     _hypodyn(["runs", "show", run_id, "--plot", str(png), "--json"], env)
     assert png.read_bytes().startswith(b"\x89PNG")
+
+
+def test_studies_kpis_table_json_filters_and_files(study: str, env: dict[str, str],
+                                                   tmp_path: Path) -> None:
+    rows = json.loads(_hypodyn(["studies", "kpis", study, "--json"], env).stdout)
+    assert [(r["index"], r["param.operating.pinion_torque"]) for r in rows] == [(0, 150.0),
+                                                                                 (1, 300.0)]
+    assert all(r["state"] == "succeeded" and r["max_dte_rms"] > 0 for r in rows)
+    table = _hypodyn(["studies", "kpis", study], env).stdout
+    assert len([line for line in table.splitlines() if "succeeded" in line]) == 2
+    assert "max_dte_rms" in table and "min_safety_factor_bending" not in table
+    worst = json.loads(_hypodyn(["studies", "kpis", study, "--sort", "max_pair_force",
+                                 "--order", "desc", "--json"], env).stdout)
+    assert [r["index"] for r in worst] == [1, 0]  # twice the torque, larger tooth forces
+    picked = json.loads(_hypodyn(["studies", "kpis", study, "--filter",
+                                  "param.operating.pinion_torque>200", "--json"], env).stdout)
+    assert [r["index"] for r in picked] == [1]
+    out = tmp_path / "kpis.csv"
+    _hypodyn(["studies", "kpis", study, "--out", str(out)], env)
+    lines = out.read_text().splitlines()
+    assert lines[0].startswith('"run_id","index","state","reused_from",'
+                               '"param.operating.pinion_torque","max_dte_rms"')
+    assert len(lines) == 3
+    parquet = tmp_path / "kpis.parquet"
+    _hypodyn(["studies", "kpis", study, "--out", str(parquet)], env)
+    assert parquet.read_bytes().startswith(b"PAR1")
+    bad = _hypodyn(["studies", "kpis", study, "--filter", "max_dte_rms>abc"], env, check=False)
+    assert bad.returncode == 2 and bad.stderr.strip() == (
+        f"error: HTTP 422 (GET /api/v1/studies/{study}/kpis): query.filter: column 'max_dte_rms' "
+        "needs a number, not 'abc'")
 
 
 def test_resubmit_without_failed_runs_queues_none(study: str, env: dict[str, str]) -> None:

@@ -4,34 +4,39 @@ outbox (service.outbox)."""
 
 from __future__ import annotations
 
+import copy
 import uuid
-from typing import Annotated
+from typing import Annotated, Any
 
+import jsonpatch
+import jsonpointer
 from fastapi import APIRouter, BackgroundTasks, Body, Request, Response, status
+from pydantic import ValidationError
 from sqlalchemy.orm import Session
 
 from service import repository, retention
 from service.api import idempotent
 from service.api.caching import json_model
 from service.api.deps import CurrentProject, Limit, Offset, SessionDep, SettingsDep
-from service.api.errors import deleted, not_found, problem, unprocessable
+from service.api.errors import deleted, location, not_found, problem, unprocessable
 from service.api.idempotent import IdempotencyKey
-from service.db.models import Project, Study
+from service.db.models import Design, Project, Study
 from service.idempotency import Replay
 from service.lifecycle import cancel_study, resubmit_failed, study_progress
 from service.outbox import dispatch_pending
 from service.schemas.common import Message, Page
-from service.schemas.examples import STUDY_EXAMPLES
+from service.schemas.examples import DERIVE_EXAMPLES, STUDY_EXAMPLES
 from service.schemas.studies import (
     ResubmitResult,
     StudyCreate,
     StudyCreated,
+    StudyDerive,
     StudyProgress,
     StudyRead,
     StudySummary,
 )
 from service.studies import submit_study
-from service.study_spec import StudySpecError
+from service.study_spec import StudySpec, StudySpecError
 
 router = APIRouter(prefix="/studies", tags=["studies"])
 
@@ -86,6 +91,73 @@ def create_study(
                              idempotency_key=idempotency_key,
                              chunk_points=settings.sweep_chunk_points)
     except StudySpecError as exc:  # the spec does not fit the design; exc.loc names the field
+        loc = exc.loc if exc.loc == "design_id" else f"spec.{exc.loc}"
+        raise unprocessable([problem(loc, exc.msg)]) from None
+    except ValueError as exc:  # SolverInputError included
+        raise unprocessable([problem("spec", str(exc))]) from None
+    created = StudyCreated.model_validate(study)
+    idempotent.record(claimed, status.HTTP_201_CREATED, created)
+    session.commit()
+    return created
+
+
+def _patched_spec(parent: Study, body: StudyDerive) -> StudySpec:
+    """The parent's spec with ``body.patch`` applied and ``body.name`` set, validated; 422
+    naming the failing operation (``patch.<i>``) or the spec field (``spec.<field>``)."""
+    spec: Any = copy.deepcopy(parent.spec)
+    for i, op in enumerate(body.patch):
+        try:
+            spec = jsonpatch.JsonPatch([op]).apply(spec)
+        except (jsonpatch.JsonPatchException, jsonpointer.JsonPointerException, TypeError,
+                KeyError, IndexError, AttributeError, ValueError) as exc:
+            where = f"patch.{i}" + (f" ({op.get('op')} {op.get('path')})" if "path" in op else "")
+            raise unprocessable([problem(where, str(exc) or type(exc).__name__)]) from None
+    if not isinstance(spec, dict):
+        raise unprocessable([problem("patch", "the patched spec is not a JSON object")])
+    if body.name is not None:
+        spec["name"] = body.name
+    try:
+        return StudySpec.model_validate(spec)
+    except ValidationError as exc:
+        raise unprocessable([problem("spec." + location(e["loc"], e.get("type", "")), e["msg"])
+                             for e in exc.errors()]) from None
+
+
+@router.post(
+    "/{study_id}/derive",
+    status_code=status.HTTP_201_CREATED,
+    summary="Derive a study: the parent's specification changed by a JSON patch",
+    responses=idempotent.responses(StudyCreated),
+)
+def derive_study(
+    study_id: uuid.UUID,
+    body: Annotated[StudyDerive, Body(openapi_examples=DERIVE_EXAMPLES)],
+    request: Request,
+    session: SessionDep,
+    settings: SettingsDep,
+    project: CurrentProject,
+    background: BackgroundTasks,
+    response: Response,
+    idempotency_key: IdempotencyKey = None,
+) -> StudyCreated:
+    """A new study of the parent's design whose spec is the parent's with the RFC 6902
+    ``patch`` applied (and ``name``, if given); it records ``parent_id``. Its runs whose
+    inputs are unchanged reuse the stored results of the parent's (unless the patched spec
+    says ``"reuse": false``). 422 names the failing patch operation or spec field, as for a
+    submission."""
+    claimed = idempotent.begin(session, request, project, idempotency_key,
+                               {"study_id": str(study_id), **body.model_dump(mode="json")})
+    if isinstance(claimed, Replay):
+        return StudyCreated.model_validate(idempotent.replayed(claimed, response))
+    parent = _study_or_404(session, project, study_id)
+    design = session.get_one(Design, parent.design_id)
+    spec = _patched_spec(parent, body)
+    background.add_task(dispatch_pending, settings)
+    try:
+        study = submit_study(session, project_id=project.id, design=design, spec=spec,
+                             idempotency_key=idempotency_key,
+                             chunk_points=settings.sweep_chunk_points, parent_id=parent.id)
+    except StudySpecError as exc:
         loc = exc.loc if exc.loc == "design_id" else f"spec.{exc.loc}"
         raise unprocessable([problem(loc, exc.msg)]) from None
     except ValueError as exc:  # SolverInputError included

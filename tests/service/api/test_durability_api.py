@@ -13,7 +13,6 @@ import io
 import json
 import math
 import uuid
-from collections.abc import Iterator
 from typing import Any
 
 import pyarrow.parquet as pq  # type: ignore[import-untyped]
@@ -43,13 +42,6 @@ SPEC: dict[str, Any] = {
 ROWS_PER_VARIANT = (11 + 41) * 2 * 2
 TIMEOUT_S = 60.0
 
-
-@pytest.fixture()
-def pool(api: Api) -> Iterator[Api]:
-    """The API with the embedded worker pool running."""
-    start_embedded_pool(api.settings)
-    yield api
-    stop_embedded_pool()
 
 
 def _wait(client: TestClient, path: str, done: tuple[str, ...]) -> dict[str, Any]:

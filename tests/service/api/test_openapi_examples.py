@@ -27,7 +27,8 @@ TIMEOUT_S = 120.0
 #: The operations of this API that take a JSON body, with the example names they must offer.
 BODY_EXAMPLES = {
     "/api/v1/designs": {"reference"},
-    "/api/v1/studies": {"torque-sweep", "damping-lhs", "modes"},
+    "/api/v1/studies": {"torque-sweep", "damping-lhs", "modes", "saltelli"},
+    "/api/v1/studies/{study_id}/derive": {"more-torques", "another-backlash"},
     "/api/v1/studies/{study_id}/durability": {"defaults", "duty-cycle", "miner-and-wear"},
     "/api/v1/runs/{run_id}/durability": {"defaults", "duty-cycle", "miner-and-wear"},
 }
@@ -119,6 +120,12 @@ def test_study_examples_complete_and_durability_examples_succeed_on_one(pool: Ap
         assert finished["state"] == "completed", (name, runs)
         assert {r["state"] for r in runs} == {"succeeded"}, (name, runs)
     study_id = studies["torque-sweep"]
+    for name, example in _examples(doc, "/api/v1/studies/{study_id}/derive").items():
+        derived = api.a.post(f"/studies/{study_id}/derive", json=example["value"])
+        assert derived.status_code == 201, (name, derived.json())
+        finished = _wait(api.a, f"/studies/{derived.json()['id']}",
+                         ("completed", "failed", "cancelled"))
+        assert finished["state"] == "completed" and finished["parent_id"] == study_id, name
     run_id = api.a.get(f"/studies/{study_id}/runs").json()["data"][0]["id"]
     analyses = []
     targets = {"/api/v1/studies/{study_id}/durability": f"/studies/{study_id}/durability",
