@@ -66,9 +66,11 @@ DISCARDED = "skipped: lease lost"
 def study_spec(*, n_runs: int = N_RUNS, n: int = N_POINTS,
                record_cycles: int = RECORD_CYCLES) -> dict[str, Any]:
     """An NLTV study of the reference design on the built-in LTCA mesh: ``n_runs`` runs (mesh
-    damping and torque varied), ``n`` independent mesh frequencies each."""
+    damping and torque varied), ``n`` independent mesh frequencies each; never reused (every
+    case submits the same study, and each must compute it under its fault)."""
     return {
         "name": "faults",
+        "reuse": False,
         "mesh": {"kind": "builtin"},
         "analysis": {"kind": "nltv", "record_cycles": record_cycles,
                      "sweep": {"start_hz": 600.0, "stop_hz": 3000.0, "n": n,
