@@ -604,7 +604,10 @@ def sensitivity_figure(method: str, parameters: Sequence[str],
     marked 'n/a'. ``indices[path][name]`` as :class:`service.sensitivity.Sensitivity` gives."""
     bars = (("S1", "S1_conf", "first order S1"), ("ST", "ST_conf", "total ST")) \
         if method == "saltelli" else (("mu_star", "mu_star_conf", "μ*"), ("sigma", None, "σ"))
-    fig = Figure(figsize=(max(6.0, 1.2 * len(parameters) + 3), 4.5), layout="constrained")
+    # wide enough for its title (about 0.085 in per character at the title's 10 pt)
+    longest = max((len(line) for line in f"{title}\n{subtitle}".splitlines()), default=0)
+    fig = Figure(figsize=(max(6.0, 1.2 * len(parameters) + 3, 0.085 * longest), 4.5),
+                 layout="constrained")
     ax = fig.subplots()
     x = np.arange(len(parameters), dtype=float)
     width = 0.38

@@ -245,3 +245,17 @@ def test_cancel_from_the_study_page(page: Page, browser_server: BrowserServer,
                         page.locator("[data-finished]").inner_text())
     screenshot(page, "ui-study-cancelled")
     assert _wait(browser_server, other.study_id, ("cancelled",))["state"] == "cancelled"
+
+
+def test_a_saltelli_study_shows_its_sensitivity_indices(page: Page,
+                                                       browser_server: BrowserServer) -> None:
+    """The example Saltelli study (48 LTI runs): its page shows the Sobol' bar plot."""
+    example = json.loads((ROOT / "docs" / "examples" / "saltelli.json").read_text())
+    submitted = _submit(browser_server, example["spec"])
+    _wait(browser_server, submitted.study_id)
+    _sign_in(page, browser_server, f"/ui/studies/{submitted.study_id}")
+    plot = page.locator("#sensitivity img")
+    plot.scroll_into_view_if_needed()
+    wait_until(page, "() => document.querySelector('#sensitivity img').naturalWidth > 0")
+    assert page.locator("#sensitivity h2").inner_text().startswith("Sensitivity of max DTE RMS")
+    screenshot(page, "ui-study-sensitivity")
