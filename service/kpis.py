@@ -41,6 +41,7 @@ from service.db.models import (
 )
 from service.db.session import write_session
 from service.export import with_metadata
+from service.schemas.results import filter_number
 from service.settings import Settings
 from solver.nltv import jumps_and_bands
 
@@ -468,13 +469,7 @@ class KpiFilter:
             if raw.lower() not in (*_TRUE, *_FALSE):
                 raise ValueError(f"column {column!r} needs true or false, not {raw!r}")
             return cls(column, op, raw.lower() in _TRUE)
-        try:
-            value = float(raw)
-        except ValueError:
-            raise ValueError(f"column {column!r} needs a number, not {raw!r}") from None
-        if not math.isfinite(value):
-            raise ValueError(f"column {column!r} needs a finite number, not {raw!r}")
-        return cls(column, op, value)
+        return cls(column, op, filter_number(column, raw))
 
 
 def kpi_column(name: str, parameters: Sequence[str]) -> str:

@@ -40,6 +40,18 @@ FilterOp = Literal[">", ">=", "<", "<=", "=", "!="]
 _FILTER_RE = re.compile(r"^\s*([A-Za-z_]\w*)\s*(>=|<=|!=|==|=|>|<)\s*(\S.*?)\s*$")
 
 
+def filter_number(column: str, raw: str) -> float:
+    """The finite number a ``column op value`` filter compares with (ValueError naming the
+    column otherwise)."""
+    try:
+        value = float(raw)
+    except ValueError:
+        raise ValueError(f"column {column!r} needs a number, not {raw!r}") from None
+    if not math.isfinite(value):
+        raise ValueError(f"column {column!r} needs a finite number, not {raw!r}")
+    return value
+
+
 @dataclass(frozen=True)
 class PointFilter:
     """``column op value`` on the summary table, e.g. ``dte_peak_to_peak>2e-6`` (SI units)."""
@@ -63,13 +75,7 @@ class PointFilter:
         if column not in POINT_NUMERIC_COLUMNS:
             known = ", ".join([*POINT_NUMERIC_COLUMNS, *POINT_TEXT_COLUMNS])
             raise ValueError(f"unknown column {column!r}; filterable columns: {known}")
-        try:
-            value = float(raw)
-        except ValueError:
-            raise ValueError(f"column {column!r} needs a number, not {raw!r}") from None
-        if not math.isfinite(value):
-            raise ValueError(f"column {column!r} needs a finite number, not {raw!r}")
-        return cls(column, op, value)  # type: ignore[arg-type]
+        return cls(column, op, filter_number(column, raw))  # type: ignore[arg-type]
 
 
 class RunPointRead(OutputModel):
