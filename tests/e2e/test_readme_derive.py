@@ -5,18 +5,13 @@ computed), and one derived from that with another backlash (every run computed).
 
 from __future__ import annotations
 
-import os
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from service.client import HypodynClient
-from tests.e2e.procs import hypodyn_env
-from tests.e2e.test_readme_quickstart import UUID, readme_block
-from tests.kit import ROOT
+from tests.kit.readme import UUID, readme_block, run_block
 from tests.kit.servers import embedded_server
 
 pytestmark = pytest.mark.e2e
@@ -29,18 +24,9 @@ BLOCK_TIMEOUT_S = 240
 def test_readme_derive_block_runs_as_written(tmp_path: Path) -> None:
     block = readme_block(MARKER)
     with embedded_server(tmp_path / "server") as server:
-        work = tmp_path / "work"
-        work.mkdir()
-        for name in ("docs", "solver"):
-            (work / name).symlink_to(ROOT / name)
         tenant = server.tenant()
-        env = hypodyn_env(HYPODYN_SERVER=server.url, HYPODYN_TOKEN=tenant.token,
-                          PYTHONPATH=str(ROOT), COLUMNS="200",
-                          PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
-        done = subprocess.run(["bash", "-euo", "pipefail", "-c", block], cwd=work, env=env,
-                              capture_output=True, text=True, timeout=BLOCK_TIMEOUT_S,
-                              check=False)
-        assert done.returncode == 0, f"stdout:\n{done.stdout}\nstderr:\n{done.stderr}"
+        done = run_block(block, tmp_path, server=server.url, token=tenant.token,
+                         timeout_s=BLOCK_TIMEOUT_S)
         lines = done.stdout.splitlines()
         (title,) = [line for line in lines if "quick start: two torques" in line]
         match = re.fullmatch(rf"study ({UUID}) \(quick start: two torques\): completed",

@@ -17,23 +17,13 @@ import pytest
 
 from tests.e2e.procs import free_port, hypodyn_env
 from tests.kit import ROOT
+from tests.kit.readme import UUID, readme_block
 
 pytestmark = pytest.mark.e2e
 
 MARKER = "<!-- service-quickstart:bash -->"
 #: The whole block on 2 cores: start-up, 2 runs × 5 points, shut-down (measured ~15 s).
 BLOCK_TIMEOUT_S = 120
-UUID = r"[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}"
-
-
-def readme_block(marker: str) -> str:
-    """The fenced bash block right after ``marker`` in README.md."""
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
-    assert text.count(marker) == 1, f"README.md must hold {marker} once"
-    after = text.split(marker, 1)[1]
-    opening, body = after.lstrip("\n").split("\n", 1)
-    assert opening == "```bash", f"{marker} must be followed by a ```bash block"
-    return body.split("\n```", 1)[0] + "\n"
 
 
 def test_readme_service_quickstart_runs_as_written(tmp_path: Path) -> None:

@@ -5,18 +5,13 @@ exported as Optuna trials and read back with optuna."""
 
 from __future__ import annotations
 
-import os
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import optuna
 import pytest
 
-from tests.e2e.procs import hypodyn_env
-from tests.e2e.test_readme_quickstart import UUID, readme_block
-from tests.kit import ROOT
+from tests.kit.readme import UUID, readme_block, run_block
 from tests.kit.servers import embedded_server
 
 pytestmark = pytest.mark.e2e
@@ -30,18 +25,9 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 def test_readme_sensitivity_block_runs_as_written(tmp_path: Path) -> None:
     block = readme_block(MARKER)
     with embedded_server(tmp_path / "server") as server:
-        work = tmp_path / "work"
-        work.mkdir()
-        for name in ("docs", "solver"):
-            (work / name).symlink_to(ROOT / name)
-        env = hypodyn_env(HYPODYN_SERVER=server.url, HYPODYN_TOKEN=server.tenant().token,
-                          PYTHONPATH=str(ROOT), COLUMNS="100",
-                          PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
-        done = subprocess.run(["bash", "-euo", "pipefail", "-c", block], cwd=work, env=env,
-                              capture_output=True, text=True, timeout=BLOCK_TIMEOUT_S,
-                              check=False)
-    assert done.returncode == 0, f"stdout:\n{done.stdout}\nstderr:\n{done.stderr}"
-    out = done.stdout
+        done = run_block(block, tmp_path, server=server.url, token=server.tenant().token,
+                         timeout_s=BLOCK_TIMEOUT_S, columns=100)
+    out, work = done.stdout, tmp_path / "work"  # where run_block ran it
     assert "saltelli indices of max_dte_rms: 48 runs, 95% confidence" in out
     for path in ("operating.pinion_torque", "damping.mesh_ratio"):
         assert re.search(rf"│ {re.escape(path)}\s+│", out), out
