@@ -21,7 +21,7 @@ from service.api.deps import CurrentProject, Limit, Offset, SessionDep, Settings
 from service.api.errors import deleted, location, not_found, problem, unprocessable
 from service.api.idempotent import IdempotencyKey
 from service.db.models import Design, Project, Study
-from service.idempotency import Replay
+from service.idempotency import Claim, Replay
 from service.lifecycle import cancel_study, resubmit_failed, study_progress
 from service.outbox import dispatch_pending
 from service.schemas.common import Message, Page
@@ -58,6 +58,26 @@ def _read(session: Session, study: Study) -> StudyRead:
         "progress": StudyProgress.model_validate(counts)})
 
 
+def _submitted(session: Session, claimed: Claim | None, project: Project, design: Design,
+               spec: StudySpec, idempotency_key: str | None, chunk_points: int, *,
+               parent_id: uuid.UUID | None = None) -> StudyCreated:
+    """Submit ``spec`` on ``design`` (a spec that does not fit it is a 422 naming the field),
+    record the answer under the claimed Idempotency-Key and commit."""
+    try:
+        study = submit_study(session, project_id=project.id, design=design, spec=spec,
+                             idempotency_key=idempotency_key, chunk_points=chunk_points,
+                             parent_id=parent_id)
+    except StudySpecError as exc:  # the spec does not fit the design; exc.loc names the field
+        loc = exc.loc if exc.loc == "design_id" else f"spec.{exc.loc}"
+        raise unprocessable([problem(loc, exc.msg)]) from None
+    except ValueError as exc:  # SolverInputError included
+        raise unprocessable([problem("spec", str(exc))]) from None
+    created = StudyCreated.model_validate(study)
+    idempotent.record(claimed, status.HTTP_201_CREATED, created)
+    session.commit()
+    return created
+
+
 @router.post(
     "",
     status_code=status.HTTP_201_CREATED,
@@ -86,18 +106,8 @@ def create_study(
     if design is None:
         raise not_found("design")
     background.add_task(dispatch_pending, settings)
-    try:
-        study = submit_study(session, project_id=project.id, design=design, spec=body.spec,
-                             idempotency_key=idempotency_key,
-                             chunk_points=settings.sweep_chunk_points)
-    except StudySpecError as exc:  # the spec does not fit the design; exc.loc names the field
-        loc = exc.loc if exc.loc == "design_id" else f"spec.{exc.loc}"
-        raise unprocessable([problem(loc, exc.msg)]) from None
-    except ValueError as exc:  # SolverInputError included
-        raise unprocessable([problem("spec", str(exc))]) from None
-    created = StudyCreated.model_validate(study)
-    idempotent.record(claimed, status.HTTP_201_CREATED, created)
-    session.commit()
+    created = _submitted(session, claimed, project, design, body.spec, idempotency_key,
+                         settings.sweep_chunk_points)
     return created
 
 
@@ -153,18 +163,8 @@ def derive_study(
     design = session.get_one(Design, parent.design_id)
     spec = _patched_spec(parent, body)
     background.add_task(dispatch_pending, settings)
-    try:
-        study = submit_study(session, project_id=project.id, design=design, spec=spec,
-                             idempotency_key=idempotency_key,
-                             chunk_points=settings.sweep_chunk_points, parent_id=parent.id)
-    except StudySpecError as exc:
-        loc = exc.loc if exc.loc == "design_id" else f"spec.{exc.loc}"
-        raise unprocessable([problem(loc, exc.msg)]) from None
-    except ValueError as exc:  # SolverInputError included
-        raise unprocessable([problem("spec", str(exc))]) from None
-    created = StudyCreated.model_validate(study)
-    idempotent.record(claimed, status.HTTP_201_CREATED, created)
-    session.commit()
+    created = _submitted(session, claimed, project, design, spec, idempotency_key,
+                         settings.sweep_chunk_points, parent_id=parent.id)
     return created
 
 
